@@ -1,0 +1,33 @@
+# Two commands for users: `make demo` and `make test`. Everything installs into .venv.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# The ROS wheels do not set AMENT_PREFIX_PATH; ament_index lookups need the venv prefix.
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+LINT_PATHS := $(wildcard macn_nav sim_bridge test bench) setup.py
+
+.PHONY: setup test lint unit demo clean
+
+setup: $(STAMP)
+
+# Re-runs only when requirements.txt or setup.py change.
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --disable-pip-version-check -q -r requirements.txt
+	$(BIN)/pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ament_flake8 $(LINT_PATHS)
+	$(BIN)/ament_pep257 $(LINT_PATHS)
+
+test: lint
+	$(BIN)/python -m pytest test
+
+demo: $(STAMP)
+	@echo 'make demo arrives with the ROS nodes (issue 6); see README "Status".'
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

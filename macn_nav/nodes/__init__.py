@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: message -> numpy -> core -> message. One module per executable."""

@@ -1,0 +1,30 @@
+"""Conversions between ROS messages and the ROS-free core types."""
+
+from geometry_msgs.msg import Twist
+
+from ..actions import ActionSet
+from ..scan import laserscan_fields, scan_to_input, ScanSpec
+
+
+def twist_for_action(action_set: ActionSet, index: int) -> Twist:
+    """Build the Twist that executes action ``index``; every other field is zero."""
+    linear_x, angular_z = action_set.command(index)
+    twist = Twist()
+    twist.linear.x = linear_x
+    twist.angular.z = angular_z
+    return twist
+
+
+def action_for_twist(action_set: ActionSet, twist: Twist) -> int:
+    """Find the action nearest to a Twist (exact inverse of :func:`twist_for_action`)."""
+    return action_set.nearest(twist.linear.x, twist.angular.z)
+
+
+def zero_twist() -> Twist:
+    """Build the stop command."""
+    return Twist()
+
+
+def scan_message_to_input(scan, spec: ScanSpec):
+    """Turn a ``sensor_msgs/LaserScan`` into model input (``ScanError`` when unusable)."""
+    return scan_to_input(spec=spec, **laserscan_fields(scan))

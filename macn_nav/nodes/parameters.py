@@ -1,0 +1,48 @@
+"""Declared, range-checked ROS parameters shared by the nodes."""
+
+import math
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+
+from ..scan import ScanSpec
+
+
+def declare_float(node, name, default, low, high, description):
+    """Declare a double parameter limited to ``[low, high]``; returns its value."""
+    descriptor = ParameterDescriptor(
+        description=description,
+        floating_point_range=[FloatingPointRange(from_value=float(low), to_value=float(high))])
+    return node.declare_parameter(name, float(default), descriptor).value
+
+
+def declare_int(node, name, default, low, high, description):
+    """Declare an integer parameter limited to ``[low, high]``; returns its value."""
+    descriptor = ParameterDescriptor(
+        description=description,
+        integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)])
+    return node.declare_parameter(name, int(default), descriptor).value
+
+
+def declare_scan_spec(node, default: ScanSpec = ScanSpec()) -> ScanSpec:
+    """Declare ``scan.*`` parameters describing what the model expects; returns the spec."""
+    return ScanSpec(
+        beams=declare_int(node, 'scan.beams', default.beams, 10, 4096,
+                          'Number of model input beams the scan is resampled to'),
+        fov=declare_float(node, 'scan.fov', default.fov, 0.1, 2 * math.pi,
+                          'Model field of view in radians, centred straight ahead'),
+        range_min=declare_float(node, 'scan.range_min', default.range_min, 0.0, 10.0,
+                                'Shortest range in metres the model input distinguishes'),
+        range_max=declare_float(node, 'scan.range_max', default.range_max, 0.1, 100.0,
+                                'Range in metres that normalises to 1.0 (no return)'),
+    )
+
+
+def reject_non_finite(parameters) -> SetParametersResult:
+    """``on_set_parameters`` guard: refuse NaN and infinities, which ranges let through."""
+    for parameter in parameters:
+        value = parameter.value
+        if isinstance(value, float) and not math.isfinite(value):
+            return SetParametersResult(successful=False,
+                                       reason=f'{parameter.name} must be finite, got {value}')
+    return SetParametersResult(successful=True)

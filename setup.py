@@ -1,0 +1,34 @@
+"""ament_python package setup for macn_nav (and the sim_bridge simulator package)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'macn_nav'
+
+# One entry per executable: `ros2 run macn_nav <name>` resolves lib/macn_nav/<name>.
+CONSOLE_SCRIPTS = [
+    'scan_doctor = macn_nav.nodes.scan_doctor:main',
+]
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(include=['macn_nav', 'macn_nav.*', 'sim_bridge', 'sim_bridge.*']),
+    package_data={PACKAGE: ['weights/*.safetensors', 'weights/*.json'],
+                  'sim_bridge': ['worlds/*']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/params', glob('params/*.yaml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='macn_nav maintainers',
+    maintainer_email='maintainers@macn-nav.invalid',
+    description='Memory-augmented actor-critic lidar navigation for ROS 2 Jazzy.',
+    license='Apache-2.0',
+    extras_require={'test': ['pytest', 'hypothesis']},
+    entry_points={'console_scripts': CONSOLE_SCRIPTS},
+)

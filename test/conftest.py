@@ -1,0 +1,70 @@
+"""Fixtures shared by every test: a leased ROS domain per test, node processes, an rclpy node."""
+
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from ros_harness import DomainLease, NodeProcess, RosNode, SHARED_DIR  # noqa: E402
+
+# Set before anything imports rclpy, so that no DDS participant of this process ever discovers
+# beyond loopback or shares a domain with another test process.
+_PROCESS_LEASE = DomainLease()
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ['ROS_DOMAIN_ID'] = str(_PROCESS_LEASE.domain_id)
+os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+
+
+@pytest.fixture
+def ros_domain():
+    """Lease a ROS_DOMAIN_ID that no other running test uses."""
+    lease = DomainLease()
+    yield lease.domain_id
+    lease.close()
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    """Remember each phase's outcome so fixtures can show node logs on failure."""
+    outcome = yield
+    report = outcome.get_result()
+    setattr(item, f'report_{report.when}', report)
+
+
+@pytest.fixture
+def launch(request, ros_domain):
+    """Start executables in this test's domain; stop them afterwards, printing logs on failure."""
+    started = []
+
+    def start(argv, name=None, ready_line=None, timeout=30.0, env=None):
+        process = NodeProcess(argv, ros_domain, name=name, env=env)
+        started.append(process)
+        if ready_line is not None:
+            process.wait_for_line(ready_line, timeout=timeout)
+        return process
+
+    yield start
+    for process in started:
+        process.stop()
+    failed = getattr(request.node, 'report_call', None)
+    if failed is not None and failed.failed:
+        for process in started:
+            print(f'----- log of {process.name} -----\n{process.log()}')
+
+
+@pytest.fixture
+def ros_node(ros_domain):
+    """Give the test an in-process rclpy node in its own domain."""
+    node = RosNode(ros_domain)
+    yield node
+    node.close()
+
+
+@pytest.fixture
+def shared_dir():
+    """Locate ``../shared`` beside the repository; skip when a user's clone lacks it."""
+    if not SHARED_DIR.is_dir():
+        pytest.skip('../shared is not present')
+    return SHARED_DIR
