@@ -68,7 +68,8 @@ class ScanDoctor(Node):
         classes = reading_classes(scan.ranges, scan.range_min, scan.range_max)
         fov = math.degrees(scan.angle_max - scan.angle_min)
         increment = math.degrees(scan.angle_increment)
-        geometry = (f'{len(scan.ranges)} beams, fov {fov:.1f} deg, increment {increment:+.3f} deg, '
+        geometry = (f'{len(scan.ranges)} beams, fov {fov:.1f} deg, '
+                    f'increment {increment:+.3f} deg, '
                     f'range {scan.range_min:g}..{scan.range_max:g} m, {rate:.1f} Hz')
         try:
             model_input = scan_message_to_input(scan, self.spec)
