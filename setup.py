@@ -9,6 +9,7 @@ PACKAGE = 'macn_nav'
 # One entry per executable: `ros2 run macn_nav <name>` resolves lib/macn_nav/<name>.
 CONSOLE_SCRIPTS = [
     'scan_doctor = macn_nav.nodes.scan_doctor:main',
+    'macn_bag = macn_nav.cli.bag:main',
 ]
 
 setup(

@@ -1,9 +1,8 @@
 """Conversions between ROS messages and the ROS-free core types."""
 
 from geometry_msgs.msg import Twist
-
-from ..actions import ActionSet
-from ..scan import laserscan_fields, scan_to_input, ScanSpec
+from macn_nav.actions import ActionSet
+from macn_nav.scan import laserscan_fields, scan_to_input, ScanSpec
 
 
 def twist_for_action(action_set: ActionSet, index: int) -> Twist:

@@ -2,10 +2,9 @@
 
 import math
 
+from macn_nav.scan import ScanSpec
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
-
-from ..scan import ScanSpec
 
 
 def declare_float(node, name, default, low, high, description):
@@ -22,6 +21,21 @@ def declare_int(node, name, default, low, high, description):
         description=description,
         integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)])
     return node.declare_parameter(name, int(default), descriptor).value
+
+
+def declare_text(node, name, default, description, choices=None):
+    """Declare a string parameter; with ``choices``, refuse any other value at start-up."""
+    value = node.declare_parameter(name, str(default),
+                                   ParameterDescriptor(description=description)).value
+    if choices is not None and value not in choices:
+        raise ValueError(f'parameter {name} must be one of {list(choices)}, got {value!r}')
+    return value
+
+
+def declare_bool(node, name, default, description):
+    """Declare a boolean parameter; returns its value."""
+    return node.declare_parameter(name, bool(default),
+                                  ParameterDescriptor(description=description)).value
 
 
 def declare_scan_spec(node, default: ScanSpec = ScanSpec()) -> ScanSpec:

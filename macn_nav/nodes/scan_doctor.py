@@ -8,16 +8,14 @@ REP 117 reading classes and what the model input looks like, once per ``report_p
 import math
 import time
 
+from macn_nav.nodes.messages import scan_message_to_input
+from macn_nav.nodes.parameters import declare_float, declare_scan_spec, reject_non_finite
+from macn_nav.nodes.runner import main_for
+from macn_nav.scan import ScanError
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
-
-from .messages import scan_message_to_input
-from .parameters import declare_float, declare_scan_spec, reject_non_finite
-from ..scan import ScanError
 
 
 def reading_classes(ranges, range_min, range_max) -> dict:
@@ -81,17 +79,7 @@ class ScanDoctor(Node):
             f'min {model_input.min():.3f}, no-return share {np.mean(model_input >= 1.0):.2f}')
 
 
-def main(args=None):
-    """Run the scan doctor until interrupted."""
-    rclpy.init(args=args)
-    node = ScanDoctor()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+main = main_for(ScanDoctor)
 
 
 if __name__ == '__main__':
