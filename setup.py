@@ -16,8 +16,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(include=['macn_nav', 'macn_nav.*', 'sim_bridge', 'sim_bridge.*']),
-    package_data={PACKAGE: ['weights/*.safetensors', 'weights/*.json'],
-                  'sim_bridge': ['worlds/*']},
+    package_data={PACKAGE: ['weights/*.safetensors']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

@@ -1,0 +1,208 @@
+"""
+World definitions by name: ``circuit``, ``circuit2``, ``levine_world`` and ``map:<yaml>``.
+
+All worlds are sized for the paper's task: the robot always drives forward at 0.2 m/s and an
+episode ends after 500 steps of 0.1 s, i.e. at most 10 m of travel. Each world's docstring in
+:data:`WORLDS` states the path length from the fixed start to the goal; randomised starts are
+drawn from a segment of the start corridor (position along it, a lateral offset and a heading
+jitter) and keep that path under ~8 m.
+
+Walls are 0.15 m thick (the gym-gazebo circuits'); coordinates are the inner faces' positions.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional, Tuple
+
+from sim_bridge.geometry import as_pose, Box, Pose, SimError, solid, wall
+from sim_bridge.goal import CircleRegion, GoalRegion, validate_region
+from sim_bridge.map_loader import map_boxes
+
+MAP_PREFIX = 'map:'
+T = 0.075  # half a wall thickness: a wall's centre line sits this far behind its inner face
+
+
+@dataclass(frozen=True)
+class StartRegion:
+    """Where randomised starts are drawn: a corridor centre-line segment, heading along it."""
+
+    x0: float
+    """Segment start x in metres."""
+
+    y0: float
+    """Segment start y in metres."""
+
+    x1: float
+    """Segment end x in metres; the nominal heading points from (x0, y0) to (x1, y1)."""
+
+    y1: float
+    """Segment end y in metres."""
+
+    lateral: float = 0.2
+    """Largest sideways offset from the segment in metres (uniform)."""
+
+    heading_jitter: float = 0.3
+    """Largest heading deviation from the segment direction in radians (uniform)."""
+
+    def sample(self, rng) -> Pose:
+        """One start pose drawn with the numpy generator ``rng``."""
+        along, side, turn = rng.uniform(0.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)
+        heading = math.atan2(self.y1 - self.y0, self.x1 - self.x0)
+        x = self.x0 + along * (self.x1 - self.x0) - math.sin(heading) * side * self.lateral
+        y = self.y0 + along * (self.y1 - self.y0) + math.cos(heading) * side * self.lateral
+        return Pose(x, y, heading + turn * self.heading_jitter)
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """Everything the simulator needs to build and score one world."""
+
+    name: str
+    """World name as selected (``circuit``, ``map:/path/to/map.yaml``, ...)."""
+
+    walls: Tuple[Box, ...]
+    """Static obstacles: walls, blocks, furniture."""
+
+    goal: GoalRegion
+    """Goal region; the episode ends with +``goal_reward`` when the robot is inside."""
+
+    start: Pose
+    """The fixed start pose."""
+
+    goal_reward: float
+    """
+    Reward for reaching the goal (paper §V: 500 on circuit and levine_world, 1000 on
+    circuit2)."""
+
+    start_region: Optional[StartRegion] = None
+    """Where randomised starts come from; ``None``: the world has only its fixed start."""
+
+    blocker: Tuple[Box, ...] = ()
+    """Obstacles present only in some episodes (circuit2's bookshelf)."""
+
+    blocker_probability: float = 0.0
+    """Probability that ``blocker`` is present in an episode (circuit2: 0.4, paper §V)."""
+
+
+def _ring(x_max, y_max, island):
+    """Four outer walls around the free rectangle [0, x_max] x [0, y_max] and a solid island."""
+    return (wall(-T, -T, x_max + T, -T), wall(x_max + T, -T, x_max + T, y_max + T),
+            wall(x_max + T, y_max + T, -T, y_max + T), wall(-T, y_max + T, -T, -T), island)
+
+
+def circuit() -> WorldSpec:
+    """
+    Build a square corridor loop on the 6 m x 6 m footprint of gym-gazebo's Circuit_ql_1.
+
+    Free space [0, 5.7]^2 around a 2.9 m square island: 1.4 m wide corridors, a centre line of
+    4 x 4.3 m = 17.2 m around. The robot starts on the west corridor heading north; the goal
+    disc (r = 0.5 m) sits in the north-east corner. Path: 2.15 m north + 4.3 m east - 0.5 m =
+    5.95 m (about 300 steps at 0.2 m/s); the other way round is 10.25 m, beyond the 500-step
+    horizon. Randomised starts: west corridor, y in [1.5, 3.0], path at most 7.3 m.
+    """
+    return WorldSpec(
+        name='circuit', walls=_ring(5.7, 5.7, solid(1.4, 1.4, 4.3, 4.3)),
+        goal=CircleRegion(5.0, 5.0, 0.5), start=Pose(0.7, 2.85, math.pi / 2), goal_reward=500.0,
+        start_region=StartRegion(0.7, 1.5, 0.7, 3.0, lateral=0.25, heading_jitter=0.3))
+
+
+def circuit2() -> WorldSpec:
+    """
+    Build a corridor loop with a bookshelf that blocks the short route in 40 % of episodes.
+
+    Free space [0, 4.3] x [0, 3] around a 2 m x 1 m island: a 1.3 m west hallway (room for a
+    U-turn at 0.2 m/s and 1 rad/s, radius 0.2 m) and 1 m hallways elsewhere. Start on the west
+    hallway 0.75 m below the island's top, heading north; goal disc (r = 0.4 m) in the north-east
+    corner. Short route (north then east): 1.25 + 3.15 - 0.4 = 4.0 m (~200 steps). Long route
+    (south, east, north): 0.75 + 3.15 + 2.0 - 0.4 = 5.5 m. The bookshelf fills the north hallway
+    1 m past the island's west end; it is hidden behind the island at the fixed start and comes
+    into view after ~0.2 m of driving north, and out of view again during the U-turn, so a
+    policy must remember it. Seeing it, turning back (~1.5 m with the U-turn) and taking the
+    long route is about 7 m (~350 steps), inside the 500-step cap.
+
+    Scaling: gym-gazebo's Circuit_ql_2 is 9.2 m x 9.35 m with 1.4-1.9 m hallways; its detour
+    would take ~25 m, which a 0.2 m/s robot cannot drive in 500 steps (10 m). This world keeps
+    its idea (a loop, a blocked short route, backtracking) at under half its size.
+    """
+    return WorldSpec(
+        name='circuit2', walls=_ring(4.3, 3.0, solid(1.3, 1.0, 3.3, 2.0)),
+        goal=CircleRegion(3.8, 2.5, 0.4), start=Pose(0.65, 1.25, math.pi / 2),
+        goal_reward=1000.0,
+        start_region=StartRegion(0.65, 0.6, 0.65, 1.25, lateral=0.05, heading_jitter=0.2),
+        blocker=(solid(2.3, 2.0, 2.65, 3.0),), blocker_probability=0.4)
+
+
+def _furniture(x, y, size):
+    """Make a square piece of furniture (chair 0.45 m, trash can 0.3 m) centred at (x, y)."""
+    return solid(x - 0.5 * size, y - 0.5 * size, x + 0.5 * size, y + 0.5 * size)
+
+
+CHAIR, TRASH_CAN = 0.45, 0.3
+
+
+def levine_world() -> WorldSpec:
+    """
+    Build an office floor of 23 m x 13 m: hallways 1.8 m wide between solid room blocks.
+
+    A main east-west hallway (y in [6, 7.8]), two north-south hallways (x in [2, 3.8] and
+    [10, 11.8]), a north hallway joining them (a loop) and a lobby off the east part of the main
+    hallway, with chairs and trash cans in the way. Start in the main hallway at x = 5.5 heading
+    east; goal disc (r = 0.6 m) in the cross hallway 1.5 m north of the junction. Path: 5.4 m
+    east + 2.4 m north - 0.6 m = 7.2 m (~360 steps), weaving past a chair and a trash can.
+    Randomised starts: x in [5, 6.5] along the main hallway, path at most 7.7 m. The floor keeps
+    the scale of a real building; only the start-goal distance is chosen to fit 500 steps.
+    """
+    x0, y0, x1, y1 = 0.5, 0.5, 23.5, 13.5
+    outer = (wall(x0 - T, y0 - T, x1 + T, y0 - T), wall(x1 + T, y0 - T, x1 + T, y1 + T),
+             wall(x1 + T, y1 + T, x0 - T, y1 + T), wall(x0 - T, y1 + T, x0 - T, y0 - T))
+    rooms = (solid(0.5, 0.5, 2.0, 6.0), solid(3.8, 0.5, 10.0, 6.0), solid(11.8, 0.5, 23.5, 6.0),
+             solid(0.5, 7.8, 2.0, 13.5), solid(3.8, 7.8, 10.0, 11.7),
+             solid(11.8, 7.8, 16.0, 13.5), solid(21.0, 7.8, 23.5, 13.5),
+             solid(16.0, 12.0, 21.0, 13.5))
+    furniture = tuple(_furniture(x, y, size) for x, y, size in (
+        (7.0, 7.3, CHAIR), (8.6, 6.35, TRASH_CAN), (11.45, 8.3, TRASH_CAN),
+        (17.0, 9.0, CHAIR), (19.0, 10.5, CHAIR), (18.5, 8.6, CHAIR), (14.0, 7.45, TRASH_CAN),
+        (3.45, 9.5, TRASH_CAN), (2.35, 3.0, CHAIR), (10.4, 2.5, CHAIR), (6.5, 12.3, CHAIR),
+        (20.5, 6.4, TRASH_CAN)))
+    return WorldSpec(
+        name='levine_world', walls=outer + rooms + furniture, goal=CircleRegion(10.9, 9.3, 0.6),
+        start=Pose(5.5, 6.9, 0.0), goal_reward=500.0,
+        start_region=StartRegion(5.0, 6.9, 6.5, 6.9, lateral=0.3, heading_jitter=0.3))
+
+
+WORLDS = {'circuit': circuit, 'circuit2': circuit2, 'levine_world': levine_world}
+"""Built-in worlds by name; each function's docstring gives the geometry and path lengths."""
+
+
+def map_world(path, start=None, goal: Optional[GoalRegion] = None,
+              goal_reward: float = 500.0, unknown_is_obstacle: bool = False) -> WorldSpec:
+    """Build a world from a map_server YAML; ``start``/``goal`` override the YAML's keys."""
+    info, _, boxes = map_boxes(path, unknown_is_obstacle)
+    start = start if start is not None else info.start
+    if start is None:
+        raise SimError(f'map world {path} needs a start pose: pass start=(x, y, yaw) or add '
+                       "'start: [x, y, yaw]' to the YAML")
+    if goal is None:
+        if info.goal is None:
+            raise SimError(f'map world {path} needs a goal: pass goal=CircleRegion(...) or add '
+                           "'goal: [x, y, radius]' to the YAML")
+        goal = CircleRegion(*info.goal)
+    return WorldSpec(name=f'{MAP_PREFIX}{path}', walls=tuple(boxes), goal=validate_region(goal),
+                     start=as_pose(start, 'start'), goal_reward=float(goal_reward))
+
+
+def get_world(name: str, **map_options) -> WorldSpec:
+    """
+    Return the world called ``name``: a key of :data:`WORLDS` or ``map:<path to map yaml>``.
+
+    ``map_options`` (``start``, ``goal``, ``goal_reward``, ``unknown_is_obstacle``) apply to map
+    worlds only.
+    """
+    if isinstance(name, str) and name.startswith(MAP_PREFIX):
+        return map_world(name[len(MAP_PREFIX):], **map_options)
+    if name not in WORLDS:
+        raise SimError(f'unknown world {name!r}; choose one of {sorted(WORLDS)} or '
+                       f"'{MAP_PREFIX}<path to map yaml>'")
+    if map_options:
+        raise SimError(f'options {sorted(map_options)} apply to map worlds only')
+    return WORLDS[name]()
