@@ -10,6 +10,8 @@ PACKAGE = 'macn_nav'
 CONSOLE_SCRIPTS = [
     'scan_doctor = macn_nav.nodes.scan_doctor:main',
     'macn_bag = macn_nav.cli.bag:main',
+    'goal_checker = macn_nav.nodes.goal_checker:main',
+    'sim_bridge = sim_bridge.node:main',
 ]
 
 setup(

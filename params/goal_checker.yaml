@@ -1,0 +1,14 @@
+# goal_checker: ends episodes from the motion-capture (or odometry) pose and the scan.
+goal_checker:
+  ros__parameters:
+    pose_source: pose        # 'pose' (geometry_msgs/PoseStamped, motion capture) or 'odometry'
+    world: ''                # a simulator world name takes its goal region; '' uses goal.*
+    goal.type: circle        # 'circle' (goal.x, goal.y, goal.radius) or 'rect' (goal.x_min ...)
+    goal.x: 0.0              # m, [-1e4, 1e4]
+    goal.y: 0.0              # m, [-1e4, 1e4]
+    goal.radius: 0.5         # m, [0.01, 100]
+    collision_range: 0.18    # m, nearest reading that counts as a collision, [0, 2]; 0: off
+    max_steps: 500           # control steps before a timeout (paper: 500), [1, 1e6]
+    step_rate: 10.0          # Hz of ROS time, [1, 100]
+    auto_start: false        # true in simulation: start, and restart after every end
+    reset_service: ''        # std_srvs/Trigger called before an automatic start

@@ -1,0 +1,17 @@
+# sim_bridge: the pybullet Scarab on the robot's topics.
+sim_bridge:
+  ros__parameters:
+    world: circuit           # circuit, circuit2, levine_world or map:<path to map yaml>
+    randomization: nominal   # nominal, reality_gap, domain_randomization
+    random_start: false      # draw the start pose along the corridor at each reset
+    seed: 0
+    real_time_factor: 1.0    # simulated s per wall s, [0.1, 100]; not 1 needs publish_clock
+    publish_clock: false     # publish /clock (other nodes: use_sim_time:=true)
+    command_timeout: 0.5     # s of sim time after which an old cmd_vel stops the robot
+    laser_frame: laser
+    odom_frame: odom
+    base_frame: base_link
+    scan.beams: 100
+    scan.fov: 4.18879
+    scan.range_min: 0.02
+    scan.range_max: 5.6

@@ -1,0 +1,112 @@
+"""``sim_bridge`` and ``goal_checker`` over real DDS: sensors, motion, episodes."""
+
+import math
+import sys
+
+from geometry_msgs.msg import PoseStamped, Twist
+from macn_nav.events import EPISODE_TOPIC, EpisodeEvent
+from macn_nav.nodes.topics import latched_qos
+from macn_nav.scan import ScanSpec
+from nav_msgs.msg import Odometry
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+SIM = [sys.executable, '-m', 'sim_bridge.node', '--ros-args', '-p', 'publish_clock:=true',
+       '-p', 'real_time_factor:=5.0']
+CHECKER = [sys.executable, '-m', 'macn_nav.nodes.goal_checker', '--ros-args']
+
+
+def latched_events(ros_node):
+    events = []
+    ros_node.node.create_subscription(
+        String, EPISODE_TOPIC, lambda m: events.append(EpisodeEvent.from_json(m.data)),
+        latched_qos())
+    return events
+
+
+def test_scans_follow_the_spec_and_the_robot_moves_on_cmd_vel(launch, ros_node):
+    launch(SIM, name='sim_bridge', ready_line='simulating circuit')
+    scans, odoms = [], []
+    ros_node.node.create_subscription(LaserScan, 'scan', scans.append, qos_profile_sensor_data)
+    ros_node.node.create_subscription(Odometry, 'odom', odoms.append, 10)
+    assert ros_node.spin_until(lambda: len(odoms) >= 3, timeout=20.0)
+    spec = ScanSpec()
+    scan = scans[-1]
+    assert len(scan.ranges) == spec.beams
+    assert math.isclose(scan.angle_min, spec.angle_min, rel_tol=1e-6)
+    assert math.isclose(scan.angle_increment, spec.increment, rel_tol=1e-6)
+    start = odoms[-1].pose.pose.position
+    commands = ros_node.node.create_publisher(Twist, 'cmd_vel', 1)
+    forward = Twist()
+    forward.linear.x = 0.2
+    count = len(odoms)
+
+    def driven():
+        commands.publish(forward)
+        return len(odoms) >= count + 10
+    assert ros_node.spin_until(driven, timeout=20.0)
+    moved = odoms[-1].pose.pose.position
+    assert math.hypot(moved.x - start.x, moved.y - start.y) > 0.05
+    # No new command: the base's own timeout (0.5 s of sim time) stops the robot.
+    ros_node.spin_for(1.0)
+    still = odoms[-1].pose.pose.position
+    ros_node.spin_for(0.5)
+    assert (odoms[-1].pose.pose.position.x, odoms[-1].pose.pose.position.y) == (still.x, still.y)
+    assert odoms[-1].twist.twist.linear.x == 0.0
+
+
+def test_collision_ends_the_episode_and_auto_start_resets_the_world(launch, ros_node):
+    launch(SIM, name='sim_bridge', ready_line='simulating circuit')
+    launch(CHECKER + ['-p', 'use_sim_time:=true', '-p', 'world:=circuit', '-p',
+                      'auto_start:=true', '-p', 'reset_service:=/sim_bridge/reset'],
+           name='goal_checker', ready_line='goal checker ready')
+    events = latched_events(ros_node)
+    commands = ros_node.node.create_publisher(Twist, 'cmd_vel', 1)
+    ram = Twist()
+    ram.linear.x = 0.5
+    ram.angular.z = 1.0  # circle into the corridor wall
+
+    def collided():
+        commands.publish(ram)
+        return any(event.event == 'collision' for event in events)
+    assert ros_node.spin_until(collided, timeout=40.0), [e.event for e in events]
+    collision = next(e for e in events if e.event == 'collision')
+    assert collision.steps > 0 and collision.pose is not None
+
+    def restarted():
+        return any(e.event == 'start' and e.episode == collision.episode + 1 for e in events)
+    assert ros_node.spin_until(restarted, timeout=20.0), [e.event for e in events]
+
+
+def test_goal_and_timeout_from_motion_capture_poses(launch, ros_node):
+    checker = launch(CHECKER + ['-p', 'pose_source:=pose', '-p', 'goal.x:=2.0', '-p',
+                                'goal.y:=1.0', '-p', 'goal.radius:=0.3', '-p', 'max_steps:=20',
+                                '-p', 'step_rate:=20.0', '-p', 'collision_range:=0.0'],
+                     name='goal_checker', ready_line='goal checker ready')
+    events = latched_events(ros_node)
+    start = ros_node.node.create_client(Trigger, '/goal_checker/start_episode')
+    assert start.wait_for_service(timeout_sec=10.0)
+    poses = ros_node.node.create_publisher(PoseStamped, 'pose', 10)
+
+    def publish_pose(x, y):
+        pose = PoseStamped()
+        pose.pose.position.x, pose.pose.position.y = x, y
+        pose.pose.orientation.w = 1.0
+        poses.publish(pose)
+
+    def run_episode(x, y, outcome):
+        future = start.call_async(start.srv_type.Request())
+        assert ros_node.spin_until(future.done, timeout=10.0) and future.result().success
+
+        def ended():
+            publish_pose(x, y)
+            return any(e.event == outcome for e in events)
+        assert ros_node.spin_until(ended, timeout=20.0), checker.log()
+        return next(e for e in events if e.event == outcome)
+
+    timeout = run_episode(0.0, 0.0, 'timeout')
+    assert timeout.steps == 20
+    goal = run_episode(2.1, 0.9, 'goal')
+    assert goal.pose[:2] == (2.1, 0.9) and goal.episode == timeout.episode + 1
