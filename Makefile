@@ -26,8 +26,10 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest test
 
+# The simulated robot driven by the shipped circuit weights, recorded to an MCAP bag.
 demo: $(STAMP)
-	@echo 'make demo arrives with the ROS nodes (issue 6); see README "Status".'
+	rm -rf runs/demo runs/demo_logs
+	$(BIN)/macn_bringup --world circuit --episodes 5 --record runs/demo
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache

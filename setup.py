@@ -12,6 +12,8 @@ CONSOLE_SCRIPTS = [
     'macn_bag = macn_nav.cli.bag:main',
     'goal_checker = macn_nav.nodes.goal_checker:main',
     'sim_bridge = sim_bridge.node:main',
+    'policy_node = macn_nav.nodes.policy_node:main',
+    'macn_bringup = macn_nav.cli.bringup:main',
 ]
 
 setup(

@@ -1,0 +1,90 @@
+"""
+Benchmark: policy forward latency at batch 1 and update throughput, for every variant.
+
+Prints one line per figure and, last, one JSON object with all of them::
+
+    .venv/bin/python bench/model_latency.py [--calls 2000] [--updates 10] [--update-threads 2]
+
+* forward: ``policy.act`` (inference mode, greedy) on one scan, 1 intra-op thread, default
+  ``ModelConfig``; p50 / p99 over ``--calls`` calls after a warm-up, in milliseconds;
+* update: :func:`a2c_update` on a B=16 x T=30 rollout of random scans, 2 threads (or
+  ``--update-threads``); throughput
+  in environment steps per second (B * T / seconds per update; collection not included).
+"""
+
+import argparse
+import json
+import time
+
+from macn_nav.model import build_policy, ModelConfig
+from macn_nav.rl import a2c_update, A2CConfig, make_optimizer, RolloutStorage
+import numpy as np
+import torch
+
+VARIANTS = ('ac', 'ac_ar', 'ma_ac', 'ma_ac_ar')
+ACTIONS = 5
+ENVS, STEPS = 16, 30
+
+
+def forward_latency(variant: str, calls: int) -> dict:
+    torch.set_num_threads(1)
+    policy = build_policy(variant, ModelConfig(), ACTIONS, seed=0).eval()
+    scans = np.random.default_rng(0).random((calls, ModelConfig().beams), dtype=np.float32)
+    state = policy.initial_state(1)
+    for scan in scans[:200]:
+        state = policy.act(scan, state, False, greedy=True).state
+    durations = np.empty(calls)
+    for index, scan in enumerate(scans):
+        started = time.perf_counter()
+        state = policy.act(scan, state, False, greedy=True).state
+        durations[index] = time.perf_counter() - started
+    milliseconds = durations * 1e3
+    return {'p50_ms': float(np.percentile(milliseconds, 50)),
+            'p99_ms': float(np.percentile(milliseconds, 99))}
+
+
+def random_rollout(policy, rng):
+    storage = RolloutStorage(STEPS, ENVS, policy.config.beams)
+    storage.begin(policy.initial_state(ENVS), rng.random((ENVS, 100)), np.ones(ENVS, bool))
+    for _ in range(STEPS):
+        storage.append(rng.integers(0, ACTIONS, ENVS), np.ones(ENVS), rng.random((ENVS, 100)),
+                       rng.random(ENVS) < 0.02)
+    return storage.rollout()
+
+
+def update_throughput(variant: str, updates: int, threads: int) -> float:
+    torch.set_num_threads(threads)
+    policy = build_policy(variant, ModelConfig(), ACTIONS, seed=0)
+    config = A2CConfig(rollout_steps=STEPS)
+    optimizer = make_optimizer(policy, config)
+    rollout = random_rollout(policy, np.random.default_rng(0))
+    a2c_update(policy, optimizer, rollout, config)
+    started = time.perf_counter()
+    for _ in range(updates):
+        a2c_update(policy, optimizer, rollout, config)
+    seconds = (time.perf_counter() - started) / updates
+    return ENVS * STEPS / seconds
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--calls', type=int, default=2000, help='forward calls per variant')
+    parser.add_argument('--updates', type=int, default=10, help='timed updates per variant')
+    parser.add_argument('--update-threads', type=int, default=2,
+                        help='intra-op threads for the update figure')
+    arguments = parser.parse_args()
+    results = {'torch': torch.__version__, 'update_threads': arguments.update_threads,
+               'variants': {}}
+    for variant in VARIANTS:
+        latency = forward_latency(variant, arguments.calls)
+        throughput = update_throughput(variant, arguments.updates, arguments.update_threads)
+        results['variants'][variant] = dict(latency, update_env_steps_per_s=throughput)
+        print(f'{variant:9s} forward p50 {latency["p50_ms"]:.3f} ms  p99 '
+              f'{latency["p99_ms"]:.3f} ms (batch 1, 1 thread)   update '
+              f'{throughput:.0f} env steps/s (B={ENVS}, T={STEPS}, '
+              f'{arguments.update_threads} threads)', flush=True)
+    print(json.dumps(results))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,150 @@
+"""
+The policy at batch 1 on a robot: recurrent state, episode starts, weight hot-swaps (ROS-free).
+
+:class:`Controller` is what ``policy_node`` calls every control period with the newest scan's
+model input. It owns the recurrent state of the current episode, resets it at an episode start
+(paper §IV: the memory holds one episode), and swaps in new weights either at the next episode
+start (the default: an episode is never driven by two policies) or at once. Weights whose action
+count or scan spec differ from the running ones are refused, since the node's parameters were
+validated against those.
+"""
+
+import hashlib
+import math
+from pathlib import Path
+import threading
+from typing import NamedTuple, Optional, Tuple
+
+from macn_nav.actions import ActionSet
+from macn_nav.checkpoint import load_checkpoint
+from macn_nav.scan import ScanSpec
+import numpy as np
+import torch
+
+
+class WeightsError(ValueError):
+    """Weights that cannot replace the running ones."""
+
+
+class Weights(NamedTuple):
+    """A loaded, verified checkpoint ready to drive."""
+
+    policy: torch.nn.Module
+    """The MACN policy in eval mode."""
+
+    action_set: ActionSet
+    """The action set it was trained with."""
+
+    spec: ScanSpec
+    """The scan spec it was trained with."""
+
+    version: str
+    """Its version string (checkpoint metadata)."""
+
+    path: str
+    """Where it was loaded from."""
+
+
+def weights_version(path, provenance: dict) -> str:
+    """
+    Name a checkpoint's weights: ``provenance['version']`` when set, else its content hash.
+
+    The hash form (``sha256:`` and 12 hex digits of the file) identifies the exact bytes, so two
+    different files never share a version.
+    """
+    version = provenance.get('version') if isinstance(provenance, dict) else None
+    if isinstance(version, str) and version:
+        return version
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return f'sha256:{digest[:12]}'
+
+
+def load_weights(path) -> Weights:
+    """Load and verify a checkpoint; raises ``CheckpointError`` with the reason when refused."""
+    policy, meta = load_checkpoint(path)
+    policy.eval()
+    return Weights(policy, meta.action_set, meta.scan_spec,
+                   weights_version(path, meta.provenance), str(path))
+
+
+class Step(NamedTuple):
+    """One decision."""
+
+    action: int
+    """Chosen action index."""
+
+    probabilities: Tuple[float, ...]
+    """``pi(a | s_t)`` for every action."""
+
+    value: float
+    """Critic estimate ``V(s_t)``."""
+
+    episode_start: bool
+    """Whether the recurrent state was reset before this step."""
+
+    version: str
+    """Version of the weights that chose."""
+
+
+class Controller:
+    """Drives one robot with a recurrent policy; thread-safe offers of new weights."""
+
+    def __init__(self, weights: Weights, greedy: bool = False, seed: int = 0):
+        self.weights = weights
+        self.greedy = greedy
+        self.generator = torch.Generator().manual_seed(seed)
+        self.state = weights.policy.initial_state(1)
+        self.pending: Optional[Weights] = None
+        self.reset_next = True
+        self._lock = threading.Lock()
+
+    def check_compatible(self, weights: Weights):
+        """Raise :class:`WeightsError` unless ``weights`` can replace the running ones."""
+        if len(weights.action_set) != len(self.weights.action_set):
+            raise WeightsError(f'{weights.path} has {len(weights.action_set)} actions, the '
+                               f'running weights {len(self.weights.action_set)}')
+        if weights.spec != self.weights.spec:
+            raise WeightsError(f'{weights.path} expects scan spec {weights.spec}, the running '
+                               f'weights {self.weights.spec}')
+
+    def offer(self, weights: Weights, now: bool = False):
+        """Queue ``weights`` for the next episode start, or swap at once with ``now``."""
+        self.check_compatible(weights)
+        with self._lock:
+            self.pending = weights
+        if now:
+            self._swap_pending()
+
+    def _swap_pending(self):
+        with self._lock:
+            weights, self.pending = self.pending, None
+        if weights is not None:
+            self.weights = weights
+            self.state = weights.policy.initial_state(1)
+            self.reset_next = True
+
+    def begin_episode(self):
+        """Reset the memory at the next decision; swap in queued weights first."""
+        self._swap_pending()
+        self.reset_next = True
+
+    def decide(self, model_input: np.ndarray) -> Optional[Step]:
+        """
+        Choose an action for one normalised scan; None when the model output is not finite.
+
+        A non-finite output also resets the recurrent state, so one bad step cannot poison the
+        rest of the episode.
+        """
+        episode_start = self.reset_next
+        result = self.weights.policy.act(model_input, self.state, episode_start=episode_start,
+                                         greedy=self.greedy, generator=self.generator)
+        self.reset_next = False
+        probabilities = result.probabilities[0]
+        value = float(result.values[0])
+        if not (np.all(np.isfinite(probabilities)) and math.isfinite(value)):
+            self.state = self.weights.policy.initial_state(1)
+            self.reset_next = True
+            return None
+        self.state = result.state
+        return Step(int(result.actions[0]), tuple(float(p) for p in probabilities), value,
+                    episode_start, self.weights.version)

@@ -1,0 +1,74 @@
+"""Hyper-parameters of the A2C + auxiliary-reward update (paper §II, defaults from §V.A)."""
+
+from dataclasses import asdict, dataclass, fields
+import math
+
+
+class RLError(ValueError):
+    """A training configuration, rollout or environment that the RL core cannot use."""
+
+
+@dataclass(frozen=True)
+class A2CConfig:
+    """Everything an update needs besides the policy; saved as training provenance."""
+
+    rollout_steps: int = 30
+    """``T``, steps per rollout and the horizon of the n-step returns (paper: 30-step returns)."""
+
+    discount: float = 0.95
+    """``gamma``, discount of the returns (paper §V.A: 0.95)."""
+
+    value_coefficient: float = 0.5
+    """``alpha``, weight of the value error ``(V_theta(s_t) - V_t^targ)^2`` in eq. ac (0.5)."""
+
+    entropy_coefficient: float = 0.01
+    """``beta``, weight of the entropy bonus ``S[pi_theta](s_t)`` in eq. ac (0.01)."""
+
+    state_prediction_weight: float = 0.2
+    """``lambda_SP``, weight of ``L_SP`` in ``L_total`` (paper: 0.2)."""
+
+    reward_prediction_weight: float = 0.1
+    """``lambda_RP``, weight of ``L_RP`` in ``L_total`` (paper: 0.1)."""
+
+    action_prediction_weight: float = 0.1
+    """``lambda_AP``, weight of ``L_AP`` in ``L_total`` (paper: 0.1)."""
+
+    state_prediction_bound: float = 2.0
+    """``eta_SP``, bound on ``L_SP`` for it to be used as pseudo-reward ``r_SP`` (paper: 2)."""
+
+    reward_prediction_bound: float = 2.0
+    """``eta_RP``, bound on ``L_RP`` for it to be used as pseudo-reward ``r_RP`` (paper: 2)."""
+
+    learning_rate: float = 1e-4
+    """Adam step size (paper §V.A: 0.0001)."""
+
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip (not given in the paper; the usual A2C value)."""
+
+    def __post_init__(self):
+        if (isinstance(self.rollout_steps, bool) or not isinstance(self.rollout_steps, int)
+                or self.rollout_steps < 1):
+            raise RLError(f'A2CConfig.rollout_steps must be a positive integer, got '
+                          f'{self.rollout_steps!r}')
+        for field in fields(self):
+            value = getattr(self, field.name)
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if field.type is float and not (number and math.isfinite(value) and value >= 0.0):
+                raise RLError(f'A2CConfig.{field.name} must be a finite number >= 0, '
+                              f'got {value!r}')
+        if not 0.0 < self.discount <= 1.0:
+            raise RLError(f'A2CConfig.discount must be in (0, 1], got {self.discount!r}')
+        if self.learning_rate == 0.0 or self.max_grad_norm == 0.0:
+            raise RLError('A2CConfig.learning_rate and max_grad_norm must be > 0')
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form, for checkpoint provenance."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data) -> 'A2CConfig':
+        """Inverse of :meth:`to_dict`; unknown keys raise :class:`RLError`."""
+        names = {field.name for field in fields(cls)}
+        if not isinstance(data, dict) or not set(data) <= names:
+            raise RLError(f'A2C config keys must be among {sorted(names)}, got {data!r}')
+        return cls(**data)

@@ -1,0 +1,199 @@
+"""Checkpoints: bit-exact round trips and refusal of every kind of bad file."""
+
+import json
+import pickle
+import struct
+
+from macn_nav.actions import ActionSet
+from macn_nav.checkpoint import (CheckpointError, CheckpointMeta, load_checkpoint,
+                                 load_training_state, save_checkpoint, save_training_state)
+from macn_nav.model.config import ModelConfig
+from macn_nav.model.policy import build_policy
+from macn_nav.rl.config import A2CConfig
+from macn_nav.rl.update import make_optimizer
+from macn_nav.scan import ScanSpec
+import numpy as np
+import pytest
+from safetensors.torch import save_file
+import torch
+
+SMALL = ModelConfig(encoder_channels=4, feature_size=8, vi_iterations=2, controller_size=16,
+                    memory_slots=8, word_size=4, read_heads=1, dense_size=16, auxiliary_size=8)
+META = CheckpointMeta(ActionSet(0.3, (-1.0, 0.0, 1.0)), ScanSpec(range_max=4.0),
+                      {'world': 'circuit2', 'updates': 12})
+
+
+@pytest.fixture
+def policy():
+    return build_policy('ma_ac_ar', SMALL, 3, seed=3)
+
+
+@pytest.fixture
+def saved(tmp_path, policy):
+    return save_checkpoint(tmp_path / 'policy.safetensors', policy, META)
+
+
+def assert_same_weights(first, second):
+    first_state, second_state = first.state_dict(), second.state_dict()
+    assert first_state.keys() == second_state.keys()
+    for name in first_state:
+        assert torch.equal(first_state[name], second_state[name]), name
+
+
+@pytest.mark.parametrize('variant', ['ac', 'ac_ar', 'ma_ac', 'ma_ac_ar'])
+def test_round_trip_is_bit_exact(tmp_path, variant):
+    policy = build_policy(variant, SMALL, 3, seed=1)
+    path = save_checkpoint(tmp_path / 'p.safetensors', policy, META)
+    loaded, meta = load_checkpoint(path)
+    assert loaded.variant == policy.variant and loaded.config == SMALL
+    assert meta == META
+    assert_same_weights(policy, loaded)
+    scans = np.random.default_rng(0).random((2, 100), dtype=np.float32)
+    first = policy.act(scans, policy.initial_state(2), True, greedy=True)
+    second = loaded.act(scans, loaded.initial_state(2), True, greedy=True)
+    np.testing.assert_array_equal(first.probabilities, second.probabilities)
+
+
+def test_save_is_atomic_and_leaves_no_temporary_files(tmp_path, policy, saved):
+    other = build_policy('ma_ac_ar', SMALL, 3, seed=4)
+    save_checkpoint(saved, other, META)
+    assert [path.name for path in tmp_path.iterdir()] == ['policy.safetensors']
+    assert_same_weights(load_checkpoint(saved)[0], other)
+
+
+def test_truncated_files_are_refused(saved):
+    data = saved.read_bytes()
+    for length in (0, 7, 100, len(data) // 2, len(data) - 1):
+        saved.write_bytes(data[:length])
+        with pytest.raises(CheckpointError):
+            load_checkpoint(saved)
+
+
+def test_flipped_bytes_are_refused(saved):
+    data = saved.read_bytes()
+    header_size = struct.unpack('<Q', data[:8])[0]
+    # Header length, inside the JSON header, first tensor byte, middle and last byte.
+    for position in (0, 8 + header_size // 2, 8 + header_size, len(data) // 2, len(data) - 1):
+        corrupted = bytearray(data)
+        corrupted[position] ^= 0xFF
+        saved.write_bytes(bytes(corrupted))
+        with pytest.raises(CheckpointError):
+            load_checkpoint(saved)
+
+
+def test_non_finite_tensors_are_refused(tmp_path, policy):
+    with torch.no_grad():
+        policy.actor.bias[0] = float('nan')
+    with pytest.raises(CheckpointError, match='non-finite'):
+        save_checkpoint(tmp_path / 'nan.safetensors', policy, META)
+    # Written by someone else, with a matching digest: still refused at load.
+    path = tmp_path / 'forged.safetensors'
+    rewrite(path, build_policy('ma_ac_ar', SMALL, 3, seed=3), META,
+            lambda tensors: tensors['actor.bias'].fill_(float('inf')))
+    with pytest.raises(CheckpointError, match='NaN or Inf'):
+        load_checkpoint(path)
+
+
+def rewrite(path, policy, meta, change_tensors=None, change_metadata=None):
+    """Save, then rewrite with changed tensors / metadata and a *correct* digest."""
+    from macn_nav import checkpoint
+    save_checkpoint(path, policy, meta)
+    metadata, tensors = checkpoint._read(path)
+    metadata.pop('sha256')
+    if change_tensors:
+        change_tensors(tensors)
+    if change_metadata:
+        change_metadata(metadata)
+    metadata['sha256'] = checkpoint._digest(metadata, tensors)
+    save_file(tensors, str(path), metadata={'macn_nav': json.dumps(metadata)})
+
+
+def test_wrong_shapes_and_names_are_refused(tmp_path, policy):
+    path = tmp_path / 'shape.safetensors'
+
+    def widen(tensors):
+        tensors['actor.bias'] = torch.zeros(7)
+    rewrite(path, policy, META, change_tensors=widen)
+    with pytest.raises(CheckpointError, match='actor.bias'):
+        load_checkpoint(path)
+
+    def drop(tensors):
+        del tensors['critic.bias']
+    rewrite(path, policy, META, change_tensors=drop)
+    with pytest.raises(CheckpointError, match='missing'):
+        load_checkpoint(path)
+
+    def other_size(metadata):
+        metadata['model_config']['dense_size'] = 32
+    rewrite(path, policy, META, change_metadata=other_size)
+    with pytest.raises(CheckpointError, match='tensor'):
+        load_checkpoint(path)
+
+
+def test_unknown_versions_and_bad_metadata_are_refused(tmp_path, policy):
+    path = tmp_path / 'meta.safetensors'
+    changes = [
+        lambda metadata: metadata.update(format_version=2),
+        lambda metadata: metadata.update(format='other'),
+        lambda metadata: metadata.update(variant='dqn'),
+        lambda metadata: metadata.update(action_count=4),
+        lambda metadata: metadata['scan_spec'].update(beams=50),
+        lambda metadata: metadata.update(kind='training_state'),
+    ]
+    for change in changes:
+        rewrite(path, policy, META, change_metadata=change)
+        with pytest.raises(CheckpointError):
+            load_checkpoint(path)
+
+
+def test_pickles_and_foreign_files_are_refused(tmp_path, policy):
+    cases = {
+        'torch.pt': lambda path: torch.save(policy.state_dict(), path),
+        'pickle.pkl': lambda path: path.write_bytes(pickle.dumps({'weights': [1.0]})),
+        'plain.safetensors': lambda path: save_file(policy.state_dict(), str(path)),
+        'text.json': lambda path: path.write_text('{"a": 1}'),
+    }
+    for name, write in cases.items():
+        path = tmp_path / name
+        write(path)
+        with pytest.raises(CheckpointError):
+            load_checkpoint(path)
+    with pytest.raises(CheckpointError):
+        load_checkpoint(tmp_path / 'missing.safetensors')
+
+
+def test_saving_checks_the_metadata_against_the_policy(tmp_path, policy):
+    with pytest.raises(CheckpointError, match='actions'):
+        save_checkpoint(tmp_path / 'x.safetensors', policy, CheckpointMeta())
+    with pytest.raises(CheckpointError):
+        save_checkpoint(tmp_path / 'x.safetensors', policy,
+                        CheckpointMeta(META.action_set, META.scan_spec, {'bad': object()}))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_training_state_resumes_identically(tmp_path, policy):
+    optimizer = make_optimizer(policy, A2CConfig(learning_rate=1e-2))
+
+    def descend(model, opt):
+        opt.zero_grad()
+        sum(parameter.square().sum() for parameter in model.parameters()).backward()
+        opt.step()
+
+    descend(policy, optimizer)
+    path = save_training_state(tmp_path / 'train.safetensors', policy, optimizer,
+                               {'updates': 1, 'env_steps': 480}, META)
+    state = load_training_state(path)
+    assert state.counters == {'updates': 1, 'env_steps': 480} and state.meta == META
+    resumed = make_optimizer(state.policy, A2CConfig(learning_rate=1e-2))
+    resumed.load_state_dict(state.optimizer_state)
+    descend(policy, optimizer)
+    descend(state.policy, resumed)
+    assert_same_weights(policy, state.policy)
+    with pytest.raises(CheckpointError, match='expected'):
+        load_checkpoint(path)
+
+    data = bytearray(path.read_bytes())
+    data[-3] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match='sha256'):
+        load_training_state(path)

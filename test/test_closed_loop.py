@@ -1,0 +1,34 @@
+"""The whole simulated stack: sim_bridge + goal_checker + policy_node (+ recorder) via bringup."""
+
+import json
+import subprocess
+import sys
+
+from macn_nav.bags import BagReader
+from macn_nav.events import Decision
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+
+from checkpoints import write_checkpoint  # noqa: I100 - test helper module
+from ros_harness import ros_environment  # noqa: I100
+
+
+def test_bringup_runs_episodes_end_to_end_and_records_them(ros_domain, tmp_path):
+    checkpoint = write_checkpoint(tmp_path / 'untrained.safetensors', version='loop-test')
+    bag = tmp_path / 'run'
+    result = subprocess.run(
+        [sys.executable, '-m', 'macn_nav.cli.bringup', '--world', 'circuit', '--episodes', '2',
+         '--real-time-factor', '5', '--checkpoint', str(checkpoint), '--record', str(bag),
+         '--timeout', '240', '--json'],
+        env=ros_environment(ros_domain), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert summary['episodes'] == 2
+    assert sum(summary['outcomes'].values()) == 2
+    reader = BagReader(bag)
+    counts = reader.index().counts
+    assert counts.get('/scan', 0) > 0 and counts.get('/cmd_vel', 0) > 0, counts
+    decisions = [Decision.from_json(deserialize_message(message.data, String).data)
+                 for message in reader.messages(topics=['/macn/decision'])]
+    assert decisions and {d.weights_version for d in decisions} == {'loop-test'}
+    assert any(d.episode_start for d in decisions[1:]), 'memory never reset at an episode start'

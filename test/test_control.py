@@ -1,0 +1,79 @@
+"""The batch-1 controller behind policy_node: memory resets, weight swaps, non-finite output."""
+
+from macn_nav.actions import ActionSet
+from macn_nav.control import Controller, load_weights, Weights, weights_version, WeightsError
+from macn_nav.model.policy import build_policy
+from macn_nav.scan import ScanSpec
+import numpy as np
+import pytest
+import torch
+
+from checkpoints import write_checkpoint  # noqa: I100 - test helper module
+
+SCAN = np.full(100, 0.5, dtype=np.float32)
+
+
+def weights(version, seed=0, actions=5):
+    torch.manual_seed(seed)
+    policy = build_policy('ma_ac_ar', action_count=actions).eval()
+    return Weights(policy, ActionSet(angular_rates=tuple(np.linspace(-1, 1, actions))),
+                   ScanSpec(), version, f'/{version}')
+
+
+def test_first_decision_starts_an_episode_and_the_next_does_not():
+    controller = Controller(weights('a'))
+    first, second = controller.decide(SCAN), controller.decide(SCAN)
+    assert first.episode_start and not second.episode_start
+    assert abs(sum(first.probabilities) - 1.0) < 1e-5 and first.version == 'a'
+    controller.begin_episode()
+    assert controller.decide(SCAN).episode_start
+
+
+def test_offered_weights_drive_from_the_next_episode_start_only():
+    controller = Controller(weights('a'))
+    controller.decide(SCAN)
+    controller.offer(weights('b', seed=1))
+    assert controller.decide(SCAN).version == 'a'
+    controller.begin_episode()
+    step = controller.decide(SCAN)
+    assert step.version == 'b' and step.episode_start
+
+
+def test_offer_now_swaps_at_once_with_a_fresh_memory():
+    controller = Controller(weights('a'))
+    controller.decide(SCAN)
+    controller.offer(weights('b', seed=1), now=True)
+    step = controller.decide(SCAN)
+    assert step.version == 'b' and step.episode_start
+
+
+def test_incompatible_weights_are_refused_and_the_old_keep_driving():
+    controller = Controller(weights('a'))
+    with pytest.raises(WeightsError, match='actions'):
+        controller.offer(weights('b', actions=3))
+    controller.begin_episode()
+    assert controller.decide(SCAN).version == 'a'
+
+
+def test_non_finite_output_gives_no_decision_and_resets_the_memory():
+    broken = weights('broken')
+    with torch.no_grad():
+        for parameter in broken.policy.parameters():
+            parameter.fill_(float('inf'))
+    controller = Controller(broken)
+    assert controller.decide(SCAN) is None
+    assert controller.reset_next
+
+
+def test_same_seed_same_sampled_actions():
+    runs = []
+    for _ in range(2):
+        controller = Controller(weights('a'), seed=7)
+        runs.append([controller.decide(SCAN).action for _ in range(20)])
+    assert runs[0] == runs[1]
+
+
+def test_loaded_weights_carry_their_version(tmp_path):
+    path = write_checkpoint(tmp_path / 'w.safetensors', version='v9')
+    assert load_weights(path).version == 'v9'
+    assert weights_version(path, {}).startswith('sha256:')

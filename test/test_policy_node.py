@@ -1,0 +1,221 @@
+"""``policy_node`` over real DDS: rate, watchdog, bad scans, signals, parameters, hot-swap."""
+
+import math
+import signal
+import sys
+import time
+
+from geometry_msgs.msg import Twist
+from macn_nav.events import Decision, DECISION_TOPIC, WEIGHTS_TOPIC, WeightsUpdate
+from macn_nav.nodes.topics import latched_qos
+from macn_nav.scan import ScanSpec
+import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+
+from checkpoints import write_checkpoint  # noqa: I100 - test helper module
+
+SPEC = ScanSpec()
+
+
+def policy_argv(checkpoint, *parameters):
+    argv = [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args',
+            '-p', f'checkpoint:={checkpoint}']
+    for parameter in parameters:
+        argv += ['-p', parameter]
+    return argv
+
+
+def make_scan(count=SPEC.beams, increment=SPEC.increment, angle_min=SPEC.angle_min,
+              ranges=None, stamp_ns=None):
+    scan = LaserScan()
+    stamp_ns = time.time_ns() if stamp_ns is None else stamp_ns
+    scan.header.stamp.sec, scan.header.stamp.nanosec = divmod(stamp_ns, 10 ** 9)
+    scan.angle_min = angle_min
+    scan.angle_increment = increment
+    scan.angle_max = angle_min + (count - 1) * increment
+    scan.range_min, scan.range_max = 0.02, 5.6
+    scan.ranges = [2.0] * count if ranges is None else list(ranges)
+    return scan
+
+
+class Probe:
+    """Publishes scans, records every cmd_vel and decision with its arrival time."""
+
+    def __init__(self, ros_node):
+        self.ros = ros_node
+        self.scans = ros_node.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
+        self.commands, self.decisions = [], []
+        ros_node.node.create_subscription(
+            Twist, 'cmd_vel', lambda m: self.commands.append((time.monotonic(), m)), 10)
+        ros_node.node.create_subscription(
+            String, DECISION_TOPIC,
+            lambda m: self.decisions.append(Decision.from_json(m.data)), 10)
+
+    def stream(self, seconds, rate=10.0, scan_factory=make_scan):
+        """Publish scans at ``rate`` for ``seconds`` while spinning."""
+        deadline = time.monotonic() + seconds
+        next_scan = time.monotonic()
+        while time.monotonic() < deadline:
+            if time.monotonic() >= next_scan:
+                self.scans.publish(scan_factory())
+                next_scan += 1.0 / rate
+            self.ros.executor.spin_once(timeout_sec=max(0.0, min(0.005, next_scan -
+                                                                 time.monotonic())))
+
+    def wait_driving(self, timeout=30.0):
+        start = len(self.decisions)
+
+        def driving():
+            self.scans.publish(make_scan())
+            self.ros.spin_for(0.05)
+            return len(self.decisions) > start
+        assert self.ros.spin_until(driving, timeout=timeout), 'policy never decided'
+
+
+@pytest.fixture
+def checkpoint(tmp_path):
+    return write_checkpoint(tmp_path / 'policy.safetensors', version='test-v1')
+
+
+@pytest.fixture
+def policy(launch, checkpoint):
+    return launch(policy_argv(checkpoint), name='policy_node', ready_line='policy ready')
+
+
+@pytest.mark.parametrize('scan_rate', [10.0, 200.0])
+def test_cmd_vel_rate_is_10_hz_with_scans_at_10_and_200_hz(policy, ros_node, scan_rate):
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    probe.commands.clear()
+    probe.stream(5.0, rate=scan_rate)
+    times = [arrival for arrival, _ in probe.commands]
+    rate = (len(times) - 1) / (times[-1] - times[0])
+    assert 9.0 <= rate <= 11.0, f'{rate:.2f} Hz'
+    assert all(twist.linear.x > 0 for _, twist in probe.commands), 'robot stopped while fed'
+
+
+def test_watchdog_stops_within_timeout_and_driving_resumes(policy, ros_node):
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    probe.stream(1.0)
+    last_scan = time.monotonic()
+    probe.commands.clear()
+    ros_node.spin_for(1.5)
+    stops = [arrival - last_scan for arrival, twist in probe.commands
+             if twist.linear.x == 0.0 and twist.angular.z == 0.0]
+    assert stops and stops[0] <= 0.3 + 0.1 + 0.05, f'first stop {stops[:1]} s after the last scan'
+    after_first_stop = [twist for arrival, twist in probe.commands
+                        if arrival - last_scan >= stops[0]]
+    assert all(t.linear.x == 0.0 and t.angular.z == 0.0 for t in after_first_stop)
+    assert len(after_first_stop) >= 8, 'zero Twist must repeat at the control rate'
+    probe.commands.clear()
+    probe.stream(1.0)
+    assert any(twist.linear.x > 0.0 for _, twist in probe.commands), 'driving did not resume'
+
+
+def hostile_scans():
+    values = [math.nan, math.inf, -math.inf, 9.0, -1.0, 0.001, 2.0]
+    yield make_scan(ranges=[values[i % len(values)] for i in range(SPEC.beams)])
+    for count in (50, 360, 1081):
+        increment = math.radians(270.0) / (count - 1)
+        yield make_scan(count=count, increment=increment, angle_min=-math.radians(135.0))
+    yield make_scan(increment=-SPEC.increment, angle_min=-SPEC.angle_min)
+    yield make_scan(increment=0.0)  # unusable
+    inconsistent = make_scan()
+    inconsistent.angle_max = 3.0  # 100 ranges cannot span these angles
+    yield inconsistent
+
+
+def test_hostile_scans_give_only_finite_commands_and_clear_logs(policy, ros_node):
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    scans = list(hostile_scans())
+    for scan in scans * 3:
+        probe.scans.publish(scan)
+        ros_node.spin_for(0.1)
+    assert policy.running()
+    assert all(math.isfinite(t.linear.x) and math.isfinite(t.angular.z)
+               for _, t in probe.commands)
+    policy.wait_for_line(r'dropped unusable scan: angle_increment is 0', timeout=5.0)
+    policy.wait_for_line(r'dropped unusable scan: .*do not match', timeout=5.0)
+
+
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
+def test_signals_leave_a_zero_twist_last(policy, ros_node, stop_signal):
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    probe.stream(0.5)
+    assert probe.commands[-1][1].linear.x > 0.0
+    policy.process.send_signal(stop_signal)
+    probe.stream(1.5)
+    assert policy.process.wait(timeout=10.0) == 0, policy.log()
+    last = probe.commands[-1][1]
+    assert (last.linear.x, last.angular.z) == (0.0, 0.0)
+
+
+def set_parameter(ros_node, name, value):
+    client = ros_node.node.create_client(SetParameters, '/policy_node/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    parameter_value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    request = SetParameters.Request(parameters=[Parameter(name=name, value=parameter_value)])
+    future = client.call_async(request)
+    assert ros_node.spin_until(future.done, timeout=10.0)
+    return future.result().results[0]
+
+
+def test_unsafe_parameter_values_are_rejected(policy, ros_node):
+    accepted = [(name, value)
+                for name in ('control_rate', 'forward_speed', 'watchdog_timeout')
+                for value in (math.nan, 1e9, -1.0, math.inf)
+                if set_parameter(ros_node, name, value).successful]
+    assert accepted == []
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    probe.stream(0.5)
+    assert probe.commands[-1][1].linear.x == pytest.approx(0.2), 'rejected values changed speed'
+
+
+def test_safe_parameter_change_is_applied(policy, ros_node):
+    assert set_parameter(ros_node, 'forward_speed', 0.1).successful
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    probe.stream(0.5)
+    assert probe.commands[-1][1].linear.x == pytest.approx(0.1)
+
+
+def publish_update(ros_node, path, version, when='now'):
+    publisher = ros_node.node.create_publisher(String, WEIGHTS_TOPIC, latched_qos())
+    update = WeightsUpdate(checkpoint=str(path), version=version, reason='update', when=when)
+    publisher.publish(String(data=update.to_json()))
+    return publisher
+
+
+def test_truncated_checkpoint_is_refused_and_old_weights_keep_driving(policy, ros_node,
+                                                                      tmp_path):
+    good = write_checkpoint(tmp_path / 'next.safetensors', version='test-v2', seed=1)
+    truncated = tmp_path / 'truncated.safetensors'
+    truncated.write_bytes(good.read_bytes()[:-100])
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    publish_update(ros_node, truncated, 'test-v2')
+    policy.wait_for_line(r'refused weights .*truncated', timeout=20.0)
+    probe.decisions.clear()
+    probe.stream(1.0)
+    assert policy.running()
+    assert probe.decisions and {d.weights_version for d in probe.decisions} == {'test-v1'}
+
+
+def test_good_checkpoint_is_swapped_in(policy, ros_node, tmp_path):
+    good = write_checkpoint(tmp_path / 'next.safetensors', version='test-v2', seed=1)
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    publish_update(ros_node, good, 'test-v2', when='now')
+    policy.wait_for_line(r'weights test-v2 \(update\) accepted', timeout=20.0)
+    probe.decisions.clear()
+    probe.stream(1.0)
+    assert probe.decisions[-1].weights_version == 'test-v2'
+    assert probe.decisions[-1].scan_stamp != probe.decisions[0].scan_stamp
