@@ -32,3 +32,18 @@ def test_bringup_runs_episodes_end_to_end_and_records_them(ros_domain, tmp_path)
                  for message in reader.messages(topics=['/macn/decision'])]
     assert decisions and {d.weights_version for d in decisions} == {'loop-test'}
     assert any(d.episode_start for d in decisions[1:]), 'memory never reset at an episode start'
+
+    # Open loop: the same weights over the recorded scans give the recorded distributions.
+    evaluation = subprocess.run(
+        [sys.executable, '-m', 'macn_nav.cli.bag', 'evaluate', str(bag), '--checkpoint',
+         str(checkpoint)], capture_output=True, text=True, timeout=120)
+    assert evaluation.returncode == 0, evaluation.stderr
+    figures = json.loads(evaluation.stdout.strip().splitlines()[-1])
+    assert figures['compared'] >= 0.9 * len(decisions)
+    assert figures['greedy_agreement'] == 1.0
+    assert figures['max_probability_difference'] < 1e-5
+    other = write_checkpoint(tmp_path / 'other.safetensors', version='other', seed=3)
+    different = json.loads(subprocess.run(
+        [sys.executable, '-m', 'macn_nav.cli.bag', 'evaluate', str(bag), '--checkpoint',
+         str(other)], capture_output=True, text=True, timeout=120).stdout.splitlines()[-1])
+    assert different['max_probability_difference'] > 1e-3

@@ -15,6 +15,7 @@ Exit codes: 0 fine, 1 ``check`` found problems, 2 bad input.
 """
 
 import argparse
+import json
 from datetime import datetime, timezone
 import sys
 import time
@@ -80,6 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('bag')
     check.add_argument('--repair', metavar='OUT', help='write every readable message to OUT')
     _add_writer_arguments(check)
+
+    evaluate = commands.add_parser(
+        'evaluate', help='open loop: run a checkpoint over recorded scans, compare decisions')
+    evaluate.add_argument('bag')
+    evaluate.add_argument('--checkpoint', required=True)
+    evaluate.add_argument('--scan-topic', default='/scan')
 
     convert = commands.add_parser('convert', help='copy any bag (e.g. .db3) to MCAP')
     convert.add_argument('source')
@@ -158,6 +165,16 @@ def main(argv: Optional[List[str]] = None) -> int:
             metadata = rewrite_bag(args.source, args.output, _writer_options(args), args.topics)
             print(f'wrote {args.output}: {metadata.message_count} messages in '
                   f'{len(metadata.files)} file(s)')
+            return 0
+        if args.command == 'evaluate':
+            from macn_nav.checkpoint import CheckpointError
+            from macn_nav.offline import OfflineError, open_loop_agreement
+            try:
+                print(json.dumps(open_loop_agreement(args.bag, args.checkpoint,
+                                                     args.scan_topic)))
+            except (CheckpointError, OfflineError) as error:
+                print(f'macn_bag evaluate: {error}', file=sys.stderr)
+                return 2
             return 0
         if args.command == 'record':
             from macn_nav.nodes.bag_recorder import RecordConfig, run as record
