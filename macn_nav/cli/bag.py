@@ -15,8 +15,8 @@ Exit codes: 0 fine, 1 ``check`` found problems, 2 bad input.
 """
 
 import argparse
-import json
 from datetime import datetime, timezone
+import json
 import sys
 import time
 from typing import List, Optional
