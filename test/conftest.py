@@ -4,10 +4,11 @@ import os
 import sys
 
 import pytest
+import torch
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from ros_harness import DomainLease, NodeProcess, RosNode, SHARED_DIR  # noqa: E402
+from ros_harness import DomainLease, NodeProcess, RosNode, SHARED_DIR  # noqa: E402, I100
 
 # Set before anything imports rclpy, so that no DDS participant of this process ever discovers
 # beyond loopback or shares a domain with another test process.
@@ -15,6 +16,15 @@ _PROCESS_LEASE = DomainLease()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(_PROCESS_LEASE.domain_id)
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Run torch on one thread: deterministic, and two would stall each other on 2 busy cores."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture

@@ -37,15 +37,6 @@ def vector_env(count=3, mode=AutoresetMode.SAME_STEP):
     return SyncVectorEnv([ScanWalk for _ in range(count)], autoreset_mode=mode)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One intra-op thread: deterministic and not stalled by a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize('variant', VARIANTS)
 def test_every_parameter_receives_gradient(variant):
     policy = build_policy(variant, SMALL, 3, seed=0)

@@ -104,15 +104,6 @@ def train(policy, max_updates: int, seed: int = 0) -> float:
     return share
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One intra-op thread: on a busy 2-core machine, two threads stall each other."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize('variant', ['ma_ac', 'ma_ac_ar'])
 def test_memory_variants_solve_the_t_maze(variant):
     policy = build_policy(variant, SMALL_MODEL, action_count=2, seed=1)

@@ -3,7 +3,7 @@
 import math
 
 from geometry_msgs.msg import Twist
-import rclpy
+from macn_nav.nodes.runner import main_for
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
@@ -18,6 +18,7 @@ class ScanTwistPeer(Node):
         self.create_subscription(Twist, 'cmd_vel', self.on_twist, 10)
         self.sequence = 0
         self.create_timer(0.05, self.publish_scan)
+        print('peer ready', flush=True)
 
     def publish_scan(self):
         scan = LaserScan()
@@ -36,17 +37,7 @@ class ScanTwistPeer(Node):
         print(f'twist linear.x={twist.linear.x!r} angular.z={twist.angular.z!r}', flush=True)
 
 
-def main():
-    rclpy.init()
-    node = ScanTwistPeer()
-    print('peer ready', flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+main = main_for(ScanTwistPeer)
 
 
 if __name__ == '__main__':
