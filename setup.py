@@ -14,6 +14,8 @@ CONSOLE_SCRIPTS = [
     'sim_bridge = sim_bridge.node:main',
     'policy_node = macn_nav.nodes.policy_node:main',
     'macn_bringup = macn_nav.cli.bringup:main',
+    'learner_node = macn_nav.nodes.learner_node:main',
+    'macn_learn_bag = macn_nav.nodes.learner_node:bag_main',
 ]
 
 setup(

@@ -181,20 +181,22 @@ def _read(path) -> Tuple[dict, Dict[str, torch.Tensor]]:
         data = Path(path).read_bytes()
     except OSError as error:
         raise CheckpointError(f'cannot read checkpoint {path}: {error}') from error
-    if data[:2] == b'PK' or data[:1] == b'\x80':
-        raise CheckpointError(f'{path} looks like a pickle / torch.save file; checkpoints are '
-                              'safetensors and pickles are never loaded')
-    if len(data) < 8:
-        raise CheckpointError(f'{path} is truncated ({len(data)} bytes)')
-    (header_size,) = struct.unpack('<Q', data[:8])
-    if header_size > len(data) - 8:
-        raise CheckpointError(f'{path} is truncated or not a safetensors file')
     try:
+        if len(data) < 8:
+            raise ValueError(f'{len(data)} bytes')
+        (header_size,) = struct.unpack('<Q', data[:8])
+        if header_size > len(data) - 8:
+            raise ValueError('header longer than the file')
         header = json.loads(data[8:8 + header_size])
         metadata = json.loads(header['__metadata__'][METADATA_KEY])
         tensors = load_safetensors(data)
     except Exception as error:  # safetensors raises its own, undocumented error types.
-        raise CheckpointError(f'{path} is not a valid macn_nav checkpoint: '
+        # Only a file that is not safetensors may be called a pickle: a safetensors header
+        # length can itself start with the pickle protocol byte 0x80.
+        if data[:4] == b'PK\x03\x04' or (data[:1] == b'\x80' and data[1:2] in b'\x02\x03\x04\x05'):
+            raise CheckpointError(f'{path} looks like a pickle / torch.save file; checkpoints '
+                                  'are safetensors and pickles are never loaded') from None
+        raise CheckpointError(f'{path} is truncated or not a valid macn_nav checkpoint: '
                               f'{type(error).__name__}: {error}') from None
     if not isinstance(metadata, dict):
         raise CheckpointError(f'{path}: metadata is not a JSON object')

@@ -197,3 +197,15 @@ def test_training_state_resumes_identically(tmp_path, policy):
     path.write_bytes(bytes(data))
     with pytest.raises(CheckpointError, match='sha256'):
         load_training_state(path)
+
+
+def test_a_safetensors_header_that_starts_like_a_pickle_still_loads(tmp_path, policy):
+    # The first byte is the header length's low byte: 0x80 for one header size in 256.
+    path = tmp_path / 'weights.safetensors'
+    for length in range(256):
+        meta = CheckpointMeta(META.action_set, META.scan_spec,
+                              {'version': 'v', 'note': 'n' * length})
+        if save_checkpoint(path, policy, meta).read_bytes()[:1] == b'\x80':
+            break
+    assert path.read_bytes()[:1] == b'\x80'
+    assert load_checkpoint(path)[1].provenance['version'] == 'v'

@@ -94,7 +94,11 @@ class PolicyNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(LaserScan, 'scan', self.on_scan, qos_profile_sensor_data)
         self.create_subscription(String, EPISODE_TOPIC, self.on_episode, latched_qos())
-        self.create_subscription(String, WEIGHTS_TOPIC, self.on_weights, latched_qos())
+        # Only the newest update matters: a late joiner gets the last one, not a history.
+        self.create_subscription(String, WEIGHTS_TOPIC, self.on_weights, latched_qos(depth=1))
+        self.newest_update = None
+        self.update_ready = threading.Condition()
+        threading.Thread(target=self._load_updates, daemon=True).start()
         self.timer = self.create_timer(1.0 / self.control_rate, self.on_control_step)
         self.create_timer(1.0, self.publish_health)
 
@@ -197,7 +201,18 @@ class PolicyNode(Node):
         except PayloadError as error:
             self.get_logger().error(f'ignored bad weights update: {error}')
             return
-        threading.Thread(target=self._load_update, args=(update,), daemon=True).start()
+        with self.update_ready:
+            self.newest_update = update
+            self.update_ready.notify()
+
+    def _load_updates(self):
+        # One loader, newest update wins: two updates in quick succession (an update, then a
+        # rollback) can never be applied out of order.
+        while True:
+            with self.update_ready:
+                self.update_ready.wait_for(lambda: self.newest_update is not None)
+                update, self.newest_update = self.newest_update, None
+            self._load_update(update)
 
     def _load_update(self, update):
         try:

@@ -1,0 +1,254 @@
+"""``learner_node`` with ``policy_node`` over real DDS; the test plays robot and goal checker."""
+
+import json
+import math
+import re
+import signal
+import sys
+import time
+
+from geometry_msgs.msg import Twist
+from macn_nav.checkpoint import load_checkpoint, load_training_state
+from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
+                             WEIGHTS_TOPIC, WeightsUpdate)
+from macn_nav.learning import EpisodeData, FineTuner, LearnerConfig, LearnerStore
+from macn_nav.nodes.learner_node import bag_main
+from macn_nav.nodes.topics import latched_qos
+from macn_nav.scan import ScanSpec
+import numpy as np
+import pytest
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+import torch
+
+from checkpoints import write_checkpoint  # noqa: I100 - test helper module
+
+SPEC = ScanSpec()
+RATE = 10.0
+
+
+class Robot:
+    """Publishes scans and episode events; records commands, decisions and weights updates."""
+
+    def __init__(self, ros_node):
+        self.ros = ros_node
+        node = ros_node.node
+        self.scans = node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
+        self.events = node.create_publisher(String, EPISODE_TOPIC, latched_qos())
+        self.commands, self.decisions, self.updates = [], [], []
+        node.create_subscription(Twist, 'cmd_vel',
+                                 lambda m: self.commands.append((time.monotonic(), m)), 10)
+        node.create_subscription(String, DECISION_TOPIC,
+                                 lambda m: self.decisions.append(Decision.from_json(m.data)), 100)
+        node.create_subscription(String, WEIGHTS_TOPIC,
+                                 lambda m: self.updates.append(WeightsUpdate.from_json(m.data)),
+                                 latched_qos())
+        self.episode = 0
+        self.step = 0
+
+    def wait_for_graph(self, timeout=20.0):
+        """Wait until policy and learner subscribe everything the test publishes."""
+        node = self.ros.node
+        assert self.ros.spin_until(
+            lambda: (self.scans.get_subscription_count() >= 2
+                     and self.events.get_subscription_count() >= 2
+                     and node.count_subscribers(DECISION_TOPIC) >= 2
+                     and node.count_publishers(WEIGHTS_TOPIC) >= 1), timeout=timeout), \
+            'policy and learner never subscribed'
+        self.ros.spin_for(0.5)  # let their readers and writers match each other, too
+
+    def scan(self):
+        scan = LaserScan()
+        scan.header.stamp.sec, scan.header.stamp.nanosec = divmod(time.time_ns(), 10 ** 9)
+        scan.angle_min, scan.angle_increment = SPEC.angle_min, SPEC.increment
+        scan.angle_max = SPEC.angle_min + (SPEC.beams - 1) * SPEC.increment
+        scan.range_min, scan.range_max = 0.02, 5.6
+        self.step += 1
+        # Varying ranges: every scan is a different model input.
+        scan.ranges = [1.0 + 0.5 * math.sin(0.1 * self.step + 0.07 * i) for i in range(SPEC.beams)]
+        return scan
+
+    def stream(self, seconds):
+        """Publish scans at 10 Hz for ``seconds`` while spinning."""
+        deadline = time.monotonic() + seconds
+        next_scan = time.monotonic()
+        while time.monotonic() < deadline:
+            if time.monotonic() >= next_scan:
+                self.scans.publish(self.scan())
+                next_scan += 1.0 / RATE
+            self.ros.executor.spin_once(timeout_sec=max(0.0, min(0.005, next_scan -
+                                                                 time.monotonic())))
+
+    def stream_until(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.stream(0.1)
+        return bool(predicate())
+
+    def publish_event(self, kind):
+        if kind == 'start':
+            self.episode += 1
+        stamp = divmod(time.time_ns(), 10 ** 9)
+        event = EpisodeEvent(event=kind, episode=self.episode, steps=0, stamp=stamp, pose=None)
+        self.events.publish(String(data=event.to_json()))
+        return stamp
+
+    def run_episode(self, seconds, outcome='goal'):
+        """Start an episode, drive it for ``seconds``, end it; returns its decisions."""
+        self.publish_event('start')
+        first = len(self.decisions)
+        assert self.stream_until(lambda: any(d.episode_start for d in self.decisions[first:]),
+                                 timeout=10.0), 'the policy did not start the episode'
+        begin = next(i for i in range(first, len(self.decisions))
+                     if self.decisions[i].episode_start)
+        self.stream(seconds)
+        end = self.publish_event(outcome)
+        self.stream(0.3)
+        episode = self.decisions[begin].episode
+        return [d for d in self.decisions[begin:]
+                if tuple(d.scan_stamp) <= end and d.episode == episode]
+
+    def command_rate(self, since):
+        times = [arrival for arrival, _ in self.commands if arrival >= since]
+        return (len(times) - 1) / (times[-1] - times[0])
+
+
+@pytest.fixture
+def checkpoint(tmp_path):
+    return write_checkpoint(tmp_path / 'initial.safetensors', version='test-v1')
+
+
+def start_stack(launch, checkpoint, output_dir, *learner_parameters):
+    """Start policy and learner side by side (their start-ups overlap), wait for both."""
+    policy = launch([sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args', '-p',
+                     f'checkpoint:={checkpoint}'], name='policy_node')
+    learner = start_learner(launch, checkpoint, output_dir, *learner_parameters, ready=False)
+    policy.wait_for_line('policy ready', timeout=30.0)
+    learner.wait_for_line('learner ready', timeout=30.0)
+    return {'policy': policy, 'learner': learner}
+
+
+def start_learner(launch, checkpoint, output_dir, *parameters, ready=True):
+    argv = [sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
+            '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={output_dir}',
+            '-p', 'gate.episodes:=1', '-p', 'end_grace:=0.2']
+    for parameter in parameters:
+        argv += ['-p', parameter]
+    return launch(argv, name='learner_node', ready_line='learner ready' if ready else None)
+
+
+def test_transitions_match_decisions_and_the_update_is_hot_swapped_at_10_hz(
+        launch, ros_node, checkpoint, tmp_path):
+    recorder = launch([sys.executable, '-m', 'macn_nav.cli.bag', 'record', '-o',
+                       tmp_path / 'bag', '/scan', '/' + DECISION_TOPIC, '/' + EPISODE_TOPIC],
+                      name='recorder')
+    stack = start_stack(launch, checkpoint, tmp_path / 'run')
+    robot = Robot(ros_node)
+    robot.wait_for_graph()
+    for topic in ('/scan', '/macn/decision'):
+        recorder.wait_for_line(f'subscribed to {topic}', timeout=20.0)
+    decided = robot.run_episode(4.0, 'goal')
+    robot.publish_event('start')  # the next episode drives while the learner updates
+    measured_from = time.monotonic()
+    assert robot.stream_until(lambda: robot.updates, timeout=30.0), 'no weights published'
+    robot.stream(max(0.0, 3.0 - (time.monotonic() - measured_from)))
+    learner_log = stack['learner'].log()
+    assert 'learning from an episode' in learner_log and 'learned' in learner_log
+    rate = robot.command_rate(measured_from)
+    assert 9.0 <= rate <= 11.0, f'cmd_vel at {rate:.2f} Hz while the learner updated'
+
+    logged = json.loads((tmp_path / 'run' / 'episodes.jsonl').read_text().splitlines()[0])
+    assert logged['trained'] and len(decided) >= 30
+    assert logged['actions'] == [d.action for d in decided]
+    assert logged['scan_stamps'] == [list(d.scan_stamp) for d in decided]
+
+    update = robot.updates[-1]
+    assert (update.version, update.reason, update.when) == (
+        'test-v1+ft1', 'update', 'episode_start')
+    assert load_checkpoint(update.checkpoint)[1].provenance['version'] == 'test-v1+ft1'
+    stack['policy'].wait_for_line(r'weights test-v1\+ft1 \(update\) accepted', timeout=20.0)
+    robot.publish_event('goal')
+    robot.stream(0.3)
+    assert {d.weights_version for d in robot.run_episode(1.0)} == {'test-v1+ft1'}
+
+    # Replaying the recorded run into a fresh learner reproduces the live weights exactly.
+    stack['learner'].wait_for_line(r'episode 3 learned', timeout=30.0)
+    assert recorder.stop(signal.SIGINT) == 0, recorder.log()
+    live = load_training_state(tmp_path / 'run' / 'learner_state.safetensors')
+    threads = torch.get_num_threads()
+    try:
+        assert bag_main([str(tmp_path / 'bag'), '--checkpoint', str(checkpoint),
+                         '--output-dir', str(tmp_path / 'replay'), '--gate-episodes', '1']) == 0
+    finally:
+        torch.set_num_threads(threads)
+    replay = load_training_state(tmp_path / 'replay' / 'learner_state.safetensors')
+    assert replay.counters == live.counters
+    replayed = replay.policy.state_dict()
+    assert all(torch.equal(tensor, replayed[name])
+               for name, tensor in live.policy.state_dict().items())
+
+
+def test_a_nan_reward_publishes_nothing_and_the_learner_keeps_learning(
+        launch, ros_node, checkpoint, tmp_path):
+    # Inject an episode with a NaN reward into the queue a (re)started learner resumes.
+    tuner = FineTuner(LearnerStore(tmp_path / 'run'), LearnerConfig(), checkpoint)
+    rewards = np.ones(40, dtype=np.float32)
+    rewards[-1] = np.nan
+    tuner.enqueue(EpisodeData('test-v1', 'goal', np.full((40, SPEC.beams), 0.5, np.float32),
+                              None, np.zeros(40, np.int64), np.zeros((40, 2), np.int64),
+                              rewards, None))
+    stack = start_stack(launch, checkpoint, tmp_path / 'run')
+    robot = Robot(ros_node)
+    robot.wait_for_graph()
+    stack['learner'].wait_for_line(r'non-finite reward; update skipped', timeout=30.0)
+    robot.stream(1.0)
+    assert robot.updates == [] and stack['learner'].running()
+    robot.run_episode(2.0, 'collision')  # finite rewards: learning goes on
+    assert robot.stream_until(lambda: robot.updates, timeout=30.0), stack['learner'].log()
+    assert robot.updates[-1].version == 'test-v1+ft1'
+
+
+def test_a_forced_regression_rolls_back_and_the_policy_drives_the_old_weights(
+        launch, ros_node, checkpoint, tmp_path):
+    stack = start_stack(launch, checkpoint, tmp_path / 'run')
+    robot = Robot(ros_node)
+    robot.wait_for_graph()
+    robot.run_episode(3.0, 'goal')
+    stack['policy'].wait_for_line(r'weights test-v1\+ft1 \(update\) accepted', timeout=30.0)
+    regressed = robot.run_episode(0.5, 'collision')
+    assert {d.weights_version for d in regressed} == {'test-v1+ft1'}
+    assert robot.stream_until(lambda: any(u.reason == 'rollback' for u in robot.updates),
+                              timeout=30.0), stack['learner'].log()
+    rollback = robot.updates[-1]
+    assert rollback.version == 'test-v1' and rollback.checkpoint == str(checkpoint.resolve())
+    stack['policy'].wait_for_line(r'weights test-v1 \(rollback\) accepted', timeout=20.0)
+    assert {d.weights_version for d in robot.run_episode(1.0)} == {'test-v1'}
+
+
+def test_sigkill_mid_update_leaves_cmd_vel_at_10_hz_and_a_restart_resumes(
+        launch, ros_node, checkpoint, tmp_path):
+    stack = start_stack(launch, checkpoint, tmp_path / 'run')
+    robot = Robot(ros_node)
+    robot.wait_for_graph()
+    robot.run_episode(4.0, 'goal')
+    robot.publish_event('start')
+    assert robot.stream_until(lambda: stack['learner'].search('learning from an episode'),
+                              timeout=30.0)
+    stack['learner'].stop(signal.SIGKILL)
+    learned_before = len(re.findall(r'episode \d+ learned', stack['learner'].log()))
+    killed_at = time.monotonic()
+    robot.stream(2.5)
+    rate = robot.command_rate(killed_at)
+    assert 9.0 <= rate <= 11.0, f'cmd_vel at {rate:.2f} Hz after the learner was killed'
+    assert all(twist.linear.x > 0.0 for arrival, twist in robot.commands
+               if arrival >= killed_at), 'the policy stopped driving'
+
+    restarted = start_learner(launch, checkpoint, tmp_path / 'run')
+    restarted.wait_for_line(rf'resumed from .*: episodes {learned_before},', timeout=20.0)
+    # An episode killed mid-update was still queued: the restarted learner learns it.
+    assert robot.stream_until(lambda: any(u.version == 'test-v1+ft1' for u in robot.updates),
+                              timeout=30.0), restarted.log()
+    restarted.wait_for_line(r'episode 1 learned', timeout=10.0)
