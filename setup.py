@@ -15,6 +15,8 @@ CONSOLE_SCRIPTS = [
     'policy_node = macn_nav.nodes.policy_node:main',
     'macn_bringup = macn_nav.cli.bringup:main',
     'learner_node = macn_nav.nodes.learner_node:main',
+    'macn_train = macn_nav.cli.train:main',
+    'macn_eval = macn_nav.cli.evaluate:main',
     'macn_learn_bag = macn_nav.nodes.learner_node:bag_main',
 ]
 

@@ -48,6 +48,9 @@ METADATA_KEY = 'macn_nav'
 MAX_FILE_BYTES = 1 << 30
 """Files above 1 GiB are refused before reading (a policy is a few MiB)."""
 
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)  # read once at import: changing it later would race with other threads
+
 POLICY_PREFIX = 'policy/'
 OPTIMIZER_PREFIX = 'optimizer/'
 
@@ -134,6 +137,8 @@ def _write(path, metadata: dict, tensors: Dict[str, torch.Tensor]) -> Path:
         with handle:
             handle.write(blob)
             handle.flush()
+            # NamedTemporaryFile is private (0600); a checkpoint is as readable as any new file.
+            os.fchmod(handle.fileno(), 0o666 & ~_UMASK)
             os.fsync(handle.fileno())
         os.replace(handle.name, target)
     except OSError as error:

@@ -83,6 +83,10 @@ class WorldSpec:
     blocker_probability: float = 0.0
     """Probability that ``blocker`` is present in an episode (circuit2: 0.4, paper §V)."""
 
+    route: Tuple[Tuple[float, float], ...] = ()
+    """Centre-line waypoints ``(x, y)`` from the start to the goal; training can start episodes
+    anywhere along it (``macn_train``'s ``route_start_fraction``). Empty: no route known."""
+
 
 def _ring(x_max, y_max, island):
     """Four outer walls around the free rectangle [0, x_max] x [0, y_max] and a solid island."""
@@ -98,12 +102,14 @@ def circuit() -> WorldSpec:
     4 x 4.3 m = 17.2 m around. The robot starts on the west corridor heading north; the goal
     disc (r = 0.5 m) sits in the north-east corner. Path: 2.15 m north + 4.3 m east - 0.5 m =
     5.95 m (about 300 steps at 0.2 m/s); the other way round is 10.25 m, beyond the 500-step
-    horizon. Randomised starts: west corridor, y in [1.5, 3.0], path at most 7.3 m.
+    horizon. Randomised starts: west corridor, y in [1.5, 3.0], path at most 7.3 m; route
+    starts anywhere on the path (west then north corridor centre line).
     """
     return WorldSpec(
         name='circuit', walls=_ring(5.7, 5.7, solid(1.4, 1.4, 4.3, 4.3)),
         goal=CircleRegion(5.0, 5.0, 0.5), start=Pose(0.7, 2.85, math.pi / 2), goal_reward=500.0,
-        start_region=StartRegion(0.7, 1.5, 0.7, 3.0, lateral=0.25, heading_jitter=0.3))
+        start_region=StartRegion(0.7, 1.5, 0.7, 3.0, lateral=0.25, heading_jitter=0.3),
+        route=((0.7, 1.5), (0.7, 5.0), (5.0, 5.0)))
 
 
 def circuit2() -> WorldSpec:
@@ -129,7 +135,8 @@ def circuit2() -> WorldSpec:
         goal=CircleRegion(3.8, 2.5, 0.4), start=Pose(0.65, 1.25, math.pi / 2),
         goal_reward=1000.0,
         start_region=StartRegion(0.65, 0.6, 0.65, 1.25, lateral=0.05, heading_jitter=0.2),
-        blocker=(solid(2.3, 2.0, 2.65, 3.0),), blocker_probability=0.4)
+        blocker=(solid(2.3, 2.0, 2.65, 3.0),), blocker_probability=0.4,
+        route=((0.65, 0.6), (0.65, 2.5), (3.8, 2.5)))
 
 
 def _furniture(x, y, size):
@@ -167,7 +174,8 @@ def levine_world() -> WorldSpec:
     return WorldSpec(
         name='levine_world', walls=outer + rooms + furniture, goal=CircleRegion(10.9, 9.3, 0.6),
         start=Pose(5.5, 6.9, 0.0), goal_reward=500.0,
-        start_region=StartRegion(5.0, 6.9, 6.5, 6.9, lateral=0.3, heading_jitter=0.3))
+        start_region=StartRegion(5.0, 6.9, 6.5, 6.9, lateral=0.3, heading_jitter=0.3),
+        route=((5.0, 6.9), (10.9, 6.9), (10.9, 9.3)))
 
 
 WORLDS = {'circuit': circuit, 'circuit2': circuit2, 'levine_world': levine_world}

@@ -1,0 +1,152 @@
+"""macn_train / macn_eval smoke tests: tiny run, resume, evaluation, shipped weights, bad input."""
+
+import csv
+import json
+from pathlib import Path
+
+from macn_nav.checkpoint import load_checkpoint
+from macn_nav.cli import evaluate, train
+from macn_nav.weights import default_checkpoint
+import pytest
+
+TINY = ['--world', 'circuit', '--variant', 'ma_ac_ar', '--num-envs', '2', '--no-progress']
+# Episodes capped at 40 steps: a few 30-step rollouts of 2 envs finish several of them.
+TINY_PRESET = """
+world: circuit
+episode_steps: 40
+route_start_fraction: 0.5
+checkpoint_every: 2
+rolling_window: 3
+a2c: {learning_rate: 0.0005}
+"""
+
+
+def _rows(path):
+    with Path(path).open(newline='') as handle:
+        return list(csv.DictReader(handle))
+
+
+def _last_json(output: str) -> dict:
+    return json.loads(output.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope='module')
+def tiny_run(tmp_path_factory):
+    """Train 2 envs for 4 episodes of at most 40 steps."""
+    out = tmp_path_factory.mktemp('run')
+    preset = out.parent / 'tiny.yaml'
+    preset.write_text(TINY_PRESET)
+    assert train.main(TINY + ['--config', str(preset), '--episodes', '4', '--seed', '3',
+                              '--out', str(out)]) == 0
+    return out
+
+
+def test_a_tiny_run_writes_logs_checkpoints_and_a_curve(tiny_run):
+    rows = _rows(tiny_run / 'episodes.csv')
+    assert len(rows) >= 4 and [int(row['episode']) for row in rows] == list(
+        range(1, len(rows) + 1))
+    assert {row['outcome'] for row in rows} <= {'goal', 'collision', 'timeout'}
+    assert (tiny_run / 'learning_curve.png').stat().st_size > 1000
+    assert any((tiny_run / 'tensorboard').iterdir())
+    policy, metadata = load_checkpoint(tiny_run / 'last.safetensors')
+    assert policy.variant.value == 'ma_ac_ar'
+    assert metadata.provenance['seed'] == 3 and metadata.provenance['episodes'] == len(rows)
+    assert (tiny_run / 'last.safetensors').stat().st_size < 2_000_000
+
+
+def test_resume_continues_the_run_to_the_new_budget(tiny_run, capsys):
+    before = len(_rows(tiny_run / 'episodes.csv'))
+    assert train.main(TINY + ['--config', str(tiny_run.parent / 'tiny.yaml'), '--episodes',
+                              str(before + 2), '--seed', '3', '--out', str(tiny_run),
+                              '--resume']) == 0
+    rows = _rows(tiny_run / 'episodes.csv')
+    assert len(rows) >= before + 2
+    assert [int(row['episode']) for row in rows] == list(range(1, len(rows) + 1))
+    _, metadata = load_checkpoint(tiny_run / 'last.safetensors')
+    assert metadata.provenance['episodes'] == len(rows)
+
+
+def test_a_second_run_into_the_same_directory_needs_resume(tiny_run, capsys):
+    assert train.main(TINY + ['--episodes', '1', '--out', str(tiny_run)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert '--resume' in error and len(error.splitlines()) == 1
+
+
+def test_eval_json_reports_rates_that_add_up_and_repeat_with_the_seed(tiny_run, capsys):
+    arguments = ['--checkpoint', str(tiny_run / 'last.safetensors'), '--world', 'circuit',
+                 '--episodes', '3', '--seed', '5', '--num-envs', '3', '--json']
+    assert evaluate.main(arguments) == 0
+    first = _last_json(capsys.readouterr().out)
+    assert {'world', 'variant', 'episodes', 'success_rate', 'collision_rate', 'timeout_rate',
+            'mean_reward', 'mean_steps_to_goal'} <= set(first)
+    assert first['episodes'] == 3 and first['variant'] == 'ma_ac_ar'
+    assert first['success_rate'] + first['collision_rate'] + first['timeout_rate'] == \
+        pytest.approx(1.0)
+    assert evaluate.main(arguments) == 0
+    assert _last_json(capsys.readouterr().out) == first
+
+
+@pytest.mark.parametrize('world', ['circuit'])
+def test_eval_of_the_shipped_weights_prints_json(world, capsys, tmp_path):
+    picture = tmp_path / 'paths.png'
+    assert evaluate.main(['--checkpoint', str(default_checkpoint(world)), '--world', world,
+                          '--episodes', '2', '--greedy', '--json',
+                          '--trajectories', str(picture)]) == 0
+    summary = _last_json(capsys.readouterr().out)
+    assert summary['world'] == world and summary['greedy'] is True
+    assert picture.stat().st_size > 1000
+
+
+@pytest.mark.parametrize('arguments, message', [
+    (['--world', 'atlantis'], 'unknown world'),
+    (['--variant', 'dqn'], 'unknown variant'),
+    (['--num-envs', '0'], 'num_envs'),
+])
+def test_bad_training_requests_fail_in_one_line(arguments, message, tmp_path, capsys):
+    assert train.main(['--episodes', '1', '--out', str(tmp_path / 'x'), '--no-progress']
+                      + arguments) == 2
+    error = capsys.readouterr().err.strip()
+    assert message in error and len(error.splitlines()) == 1
+    assert not (tmp_path / 'x').exists()
+
+
+def test_a_bad_preset_and_resuming_nothing_fail_in_one_line(tmp_path, capsys):
+    preset = tmp_path / 'preset.yaml'
+    preset.write_text('episodes: 3\nlearning_rate: 0.1\n')
+    assert train.main(['--config', str(preset), '--out', str(tmp_path / 'a')]) == 2
+    assert 'learning_rate' in capsys.readouterr().err
+    assert train.main(['--episodes', '1', '--out', str(tmp_path / 'b'), '--resume']) == 2
+    error = capsys.readouterr().err.strip()
+    assert 'cannot resume' in error and len(error.splitlines()) == 1
+
+
+def _eval_error(checkpoint, capsys, world='circuit'):
+    assert evaluate.main(['--checkpoint', str(checkpoint), '--world', world, '--episodes', '1',
+                          '--json']) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ''
+    error = captured.err.strip()
+    assert len(error.splitlines()) == 1 and error.startswith('macn_eval: ')
+    return error
+
+
+def test_eval_refuses_missing_corrupt_and_mismatched_checkpoints(tiny_run, tmp_path, capsys):
+    _eval_error(tmp_path / 'missing.safetensors', capsys)
+    corrupt = tmp_path / 'corrupt.safetensors'
+    corrupt.write_bytes((tiny_run / 'last.safetensors').read_bytes()[:5000])
+    _eval_error(corrupt, capsys)
+    assert 'unknown world' in _eval_error(tiny_run / 'last.safetensors', capsys, 'atlantis')
+
+
+def test_eval_refuses_a_checkpoint_for_other_actions_or_scans(tiny_run, tmp_path, capsys):
+    from macn_nav.actions import ActionSet
+    from macn_nav.checkpoint import CheckpointMeta, save_checkpoint
+    from macn_nav.scan import ScanSpec
+
+    policy, _ = load_checkpoint(tiny_run / 'last.safetensors')
+    faster = tmp_path / 'faster.safetensors'
+    save_checkpoint(faster, policy, CheckpointMeta(ActionSet(forward_speed=0.4), ScanSpec()))
+    assert 'actions' in _eval_error(faster, capsys)
+    narrow = tmp_path / 'narrow.safetensors'
+    save_checkpoint(narrow, policy, CheckpointMeta(ActionSet(), ScanSpec(fov=3.0)))
+    assert 'scans' in _eval_error(narrow, capsys)
