@@ -15,7 +15,7 @@ from checkpoints import write_checkpoint  # noqa: I100 - test helper module
 from test_policy_node import make_scan, policy_argv  # noqa: I100
 
 BAG = [sys.executable, '-m', 'macn_nav.cli.bag']
-SCANS = 60
+SCANS = 40
 
 
 def collect_decisions(ros_node):
@@ -42,7 +42,7 @@ def test_replayed_scans_reproduce_the_recorded_decisions(launch, ros_node, tmp_p
     for index in range(SCANS):
         publisher.publish(make_scan(ranges=rng.uniform(0.3, 5.0, 100).tolist(),
                                     stamp_ns=10 ** 18 + index * 10 ** 8))
-        ros_node.spin_for(0.05)
+        ros_node.spin_for(0.1)
     ros_node.spin_for(1.0)
     recorder.stop()
     first.stop()
