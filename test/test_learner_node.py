@@ -56,7 +56,7 @@ class Robot:
                      and node.count_subscribers(DECISION_TOPIC) >= 2
                      and node.count_publishers(WEIGHTS_TOPIC) >= 1), timeout=timeout), \
             'policy and learner never subscribed'
-        self.ros.spin_for(0.5)  # let their readers and writers match each other, too
+        self.ros.spin_for(2.0)  # let their readers and writers match each other, too
 
     def scan(self):
         scan = LaserScan()

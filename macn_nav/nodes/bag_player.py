@@ -25,6 +25,10 @@ ACK_TIMEOUT_S = 5.0
 """How long a finished playback waits for reliable subscribers to acknowledge everything."""
 
 
+BEST_EFFORT_LINGER_S = 0.3
+"""Seconds the player stays up after the last message (best-effort topics get no acks)."""
+
+
 class BagPlayer(Node):
     """Owns one publisher per played topic (and /clock); publishes scheduled events."""
 
@@ -103,6 +107,9 @@ def run(bag: str, options: ReplayOptions, wait_for_subscribers_s: float = 0.0,
                            should_stop=lambda: not rclpy.ok(context=player.context))
         if rclpy.ok(context=player.context) and not player.wait_for_all_acked(ACK_TIMEOUT_S):
             print(f'not every message was acknowledged within {ACK_TIMEOUT_S} s', flush=True)
+        # Best-effort samples have no acknowledgement: give the last ones time to leave before
+        # the participant is destroyed, or a subscriber can miss the end of the bag.
+        time.sleep(BEST_EFFORT_LINGER_S)
     except KeyboardInterrupt:
         stats = None
     finally:
