@@ -4,7 +4,8 @@ Open-loop evaluation: a checkpoint run over the scans of a recorded run (ROS-fre
 Every recorded :class:`~macn_nav.events.Decision` names the exact scan it was computed from. The
 checkpoint under test sees those scans in the recorded order, with its memory reset wherever the
 recording says an episode started, and its action distribution is compared with the recorded
-one (from the first recorded episode start on, since the memory before it is unknown): the share
+one (from each recorded episode start on, until a decision whose scan the bag lacks, since the
+memory cannot be followed past it): the share
 of steps whose most likely action agrees, the mean total-variation distance
 between the two distributions, and the largest probability difference. Run with the weights that
 drove the recording, the distance is zero up to float rounding; run with others, it measures how
@@ -63,17 +64,23 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
     compared = unmatched = unusable = agree = before_start = 0
     distances, largest = [], 0.0
     by_version = defaultdict(int)
-    started = False
+    started, previous = False, None
     for decision in decisions:
-        # The memory before the first recorded episode start is unknown: a recording that began
-        # mid-episode cannot be replayed exactly until the next reset.
-        started = started or decision.episode_start
+        # The memory is unknown before the first recorded episode start (a recording that began
+        # mid-episode) and after a decision the recorder missed (a gap in the step numbers):
+        # either way the replay waits for the next reset.
+        gap = previous is not None and decision.step != previous.step + 1
+        previous = decision
+        started = decision.episode_start or (started and not gap)
         if not started:
             before_start += 1
             continue
         scan = scans.get(tuple(decision.scan_stamp))
         if scan is None:
+            # A scan the recorder missed: the memory cannot be followed past it, so wait for
+            # the next recorded episode start.
             unmatched += 1
+            started = False
             continue
         try:
             model_input = scan_to_input(spec=weights.spec, **laserscan_fields(scan))
@@ -97,7 +104,7 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
         'checkpoint_version': weights.version,
         'decisions': len(decisions), 'compared': compared, 'unmatched_scan': unmatched,
         'unusable_scan': unusable, 'refused_payload': refused,
-        'before_first_episode_start': before_start,
+        'skipped_unknown_memory': before_start,
         'recorded_versions': dict(by_version),
         'greedy_agreement': agree / compared if compared else math.nan,
         'mean_total_variation': float(np.mean(distances)) if distances else math.nan,

@@ -113,6 +113,9 @@ class SimBridge(Node):
         _, info = self.batch.reset_one(0)
         self.command, self.command_ns = (0.0, 0.0), None
         self.episode += 1
+        # The reset takes one control period of simulated time: every scan gets its own stamp,
+        # which the learner and the open-loop evaluation pair decisions by.
+        self.sim_ns += int(round(self.robot.control_period * 1e9))
         self.publish(info['ranges'], info['pose'], (0.0, 0.0))
         return info['pose']
 
