@@ -23,6 +23,7 @@ source increment of the bin (sparse scanners); bins outside the sensor's field o
 
 from dataclasses import asdict, dataclass
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -133,17 +134,41 @@ def _check_geometry(count, angle_min, angle_max, angle_increment, range_min, ran
                 f'angle_increment {angle_increment} (they imply {spanned + 1:.1f} beams)')
 
 
+class ReadingClasses(NamedTuple):
+    """Boolean masks, one entry per source reading, of the REP 117 classes (module docstring)."""
+
+    valid: np.ndarray
+    """Finite and inside the message's ``[range_min, range_max]``."""
+
+    no_return: np.ndarray
+    """``+inf``, or finite above ``range_max``."""
+
+    too_close: np.ndarray
+    """``-inf``, or non-negative below ``range_min``."""
+
+    invalid: np.ndarray
+    """``NaN`` or negative."""
+
+
+def classify_readings(ranges, range_min, range_max) -> ReadingClasses:
+    """Sort each reading of ``ranges`` into valid / no return / too close / invalid."""
+    values = np.asarray(ranges, dtype=np.float64)
+    with np.errstate(invalid='ignore'):
+        finite = np.isfinite(values)
+        return ReadingClasses(
+            valid=finite & (values >= range_min) & (values <= range_max),
+            no_return=(values == np.inf) | (finite & (values > range_max)),
+            too_close=(values == -np.inf) | (finite & (values >= 0.0) & (values < range_min)),
+            invalid=np.isnan(values) | (finite & (values < 0.0)))
+
+
 def _normalise_readings(values, range_min, range_max, spec):
     """Map each source reading to its normalised value, ``NaN`` for invalid ones."""
     normalised = np.full(values.shape, np.nan)
-    with np.errstate(invalid='ignore'):
-        valid = np.isfinite(values) & (values >= range_min) & (values <= range_max)
-        no_return = (values == np.inf) | (np.isfinite(values) & (values > range_max))
-        too_close = (values == -np.inf) | (np.isfinite(values) & (values >= 0.0)
-                                           & (values < range_min))
-    normalised[valid] = np.clip(values[valid] / spec.range_max, 0.0, 1.0)
-    normalised[no_return] = NO_RETURN
-    normalised[too_close] = TOO_CLOSE
+    classes = classify_readings(values, range_min, range_max)
+    normalised[classes.valid] = np.clip(values[classes.valid] / spec.range_max, 0.0, 1.0)
+    normalised[classes.no_return] = NO_RETURN
+    normalised[classes.too_close] = TOO_CLOSE
     return normalised
 
 

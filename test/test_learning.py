@@ -17,15 +17,6 @@ CONFIG = LearnerConfig(a2c=A2CConfig(rollout_steps=4, learning_rate=1e-3), goal_
 UNIFORM = (0.2,) * 5
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One intra-op thread: deterministic and not stalled by a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture
 def initial(tmp_path):
     policy = build_policy('ma_ac_ar', SMALL, 5, seed=0)

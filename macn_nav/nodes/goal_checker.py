@@ -21,6 +21,7 @@ from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, 
 from macn_nav.nodes.parameters import reject_non_finite
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import latched_qos
+from macn_nav.scan import classify_readings
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
@@ -44,8 +45,7 @@ def yaw_of(quaternion) -> float:
 def nearest_obstacle(ranges, range_min, range_max) -> float:
     """Shortest trustworthy reading of a scan in metres (``-inf`` -> 0, none -> ``inf``)."""
     values = np.asarray(ranges, dtype=np.float64)
-    with np.errstate(invalid='ignore'):
-        trusted = values[np.isfinite(values) & (values >= range_min) & (values <= range_max)]
+    trusted = values[classify_readings(values, range_min, range_max).valid]
     if np.any(values == -np.inf):
         return 0.0
     return float(trusted.min()) if trusted.size else math.inf

@@ -21,11 +21,11 @@ import time
 from macn_nav.bags import BagError
 from macn_nav.checkpoint import CheckpointError
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
-                             PayloadError, WEIGHTS_TOPIC, WeightsUpdate)
+                             WEIGHTS_TOPIC, WeightsUpdate)
 from macn_nav.learning import (FineTuner, learn_from_bag, LearnerConfig, LearnerStore,
                                LearningError)
 from macn_nav.learning import TransitionAssembler
-from macn_nav.nodes.messages import scan_message_to_input
+from macn_nav.nodes.messages import parse_payload, scan_message_to_input
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import latched_qos
@@ -121,18 +121,14 @@ class LearnerNode(Node):
                                 model_input)
 
     def on_decision(self, message):
-        try:
-            decision = Decision.from_json(message.data)
-        except PayloadError as error:
-            self.get_logger().error(f'ignored bad decision: {error}', throttle_duration_sec=2.0)
+        decision = parse_payload(self, Decision, message, 'decision', throttle_duration_sec=2.0)
+        if decision is None:
             return
         self.queue(self.assembler.add_decision(decision))
 
     def on_episode(self, message):
-        try:
-            event = EpisodeEvent.from_json(message.data)
-        except PayloadError as error:
-            self.get_logger().error(f'ignored bad episode event: {error}')
+        event = parse_payload(self, EpisodeEvent, message, 'episode event')
+        if event is None:
             return
         ignored = dict(self.assembler.ignored)
         self.queue(self.assembler.add_event(event))

@@ -2,6 +2,7 @@
 
 from geometry_msgs.msg import Twist
 from macn_nav.actions import ActionSet
+from macn_nav.events import PayloadError
 from macn_nav.scan import laserscan_fields, scan_to_input, ScanSpec
 
 
@@ -27,3 +28,16 @@ def zero_twist() -> Twist:
 def scan_message_to_input(scan, spec: ScanSpec):
     """Turn a ``sensor_msgs/LaserScan`` into model input (``ScanError`` when unusable)."""
     return scan_to_input(spec=spec, **laserscan_fields(scan))
+
+
+def parse_payload(node, payload_type, message, what, **log_options):
+    """
+    Parse a ``std_msgs/String`` payload of ``payload_type``; None (and a log line) if refused.
+
+    ``log_options`` go to the logger (e.g. ``throttle_duration_sec`` for high-rate topics).
+    """
+    try:
+        return payload_type.from_json(message.data)
+    except PayloadError as error:
+        node.get_logger().error(f'ignored bad {what}: {error}', **log_options)
+        return None

@@ -29,10 +29,10 @@ from macn_nav.actions import ActionSet, ActionSetError
 from macn_nav.checkpoint import CheckpointError
 from macn_nav.control import Controller, load_weights, WeightsError
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
-                             PayloadError, WEIGHTS_TOPIC, WeightsUpdate)
-from macn_nav.nodes.messages import scan_message_to_input, twist_for_action
+                             WEIGHTS_TOPIC, WeightsUpdate)
+from macn_nav.nodes.messages import parse_payload, scan_message_to_input, twist_for_action
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
-from macn_nav.nodes.parameters import declare_scan_spec
+from macn_nav.nodes.parameters import declare_scan_spec, reject_non_finite
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import command_qos, latched_qos
 from macn_nav.scan import ScanError
@@ -129,10 +129,10 @@ class PolicyNode(Node):
 
     def on_set_parameters(self, parameters) -> SetParametersResult:
         """Apply runtime changes of rate, timeout, speed and rates; refuse anything unsafe."""
+        finite = reject_non_finite(parameters)
+        if not finite.successful:
+            return finite
         changes = {parameter.name: parameter.value for parameter in parameters}
-        for name, value in changes.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                return SetParametersResult(successful=False, reason=f'{name} must be finite')
         fixed = set(changes) - {'control_rate', 'watchdog_timeout', 'forward_speed',
                                 'angular_rates', 'greedy'}
         if fixed:
@@ -179,10 +179,8 @@ class PolicyNode(Node):
             self.get_logger().error(f'dropped unusable scan: {reason}')
 
     def on_episode(self, message):
-        try:
-            event = EpisodeEvent.from_json(message.data)
-        except PayloadError as error:
-            self.get_logger().error(f'ignored bad episode event: {error}')
+        event = parse_payload(self, EpisodeEvent, message, 'episode event')
+        if event is None:
             return
         if event.ends_episode:
             self.stopped_reason = f'episode ended ({event.event})'
@@ -196,10 +194,8 @@ class PolicyNode(Node):
                                    f'{self.controller.weights.version}')
 
     def on_weights(self, message):
-        try:
-            update = WeightsUpdate.from_json(message.data)
-        except PayloadError as error:
-            self.get_logger().error(f'ignored bad weights update: {error}')
+        update = parse_payload(self, WeightsUpdate, message, 'weights update')
+        if update is None:
             return
         with self.update_ready:
             self.newest_update = update

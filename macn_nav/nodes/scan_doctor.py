@@ -11,7 +11,7 @@ import time
 from macn_nav.nodes.messages import scan_message_to_input
 from macn_nav.nodes.parameters import declare_float, declare_scan_spec, reject_non_finite
 from macn_nav.nodes.runner import main_for
-from macn_nav.scan import ScanError
+from macn_nav.scan import classify_readings, ScanError
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -20,18 +20,8 @@ from sensor_msgs.msg import LaserScan
 
 def reading_classes(ranges, range_min, range_max) -> dict:
     """Count the REP 117 reading classes in one scan's ranges."""
-    values = np.asarray(ranges, dtype=np.float64)
-    with np.errstate(invalid='ignore'):
-        finite = np.isfinite(values)
-        return {
-            'valid': int(np.count_nonzero(finite & (values >= range_min)
-                                          & (values <= range_max))),
-            'no_return': int(np.count_nonzero((values == np.inf)
-                                              | (finite & (values > range_max)))),
-            'too_close': int(np.count_nonzero((values == -np.inf)
-                                              | (finite & (values >= 0) & (values < range_min)))),
-            'invalid': int(np.count_nonzero(np.isnan(values) | (finite & (values < 0)))),
-        }
+    classes = classify_readings(ranges, range_min, range_max)
+    return {name: int(np.count_nonzero(mask)) for name, mask in classes._asdict().items()}
 
 
 class ScanDoctor(Node):
