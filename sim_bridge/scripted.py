@@ -96,3 +96,91 @@ def run_demo(env, demo: Demo, seed: int = 0):
         if terminated or truncated:
             break
     return info, total
+
+
+def _wrap(angle):
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class PathTeacher:
+    """
+    Pure pursuit along a hand-made path from the *true* pose: a privileged teacher.
+
+    It sees what the learner cannot (the pose, and whether the blocker is in the world) and is
+    meant only to label states for imitation: its actions follow the expert path of the
+    episode (:data:`TEACHER_PATHS`), so a learner that imitates it has to infer from its scans
+    (and memory) what the teacher knew. Pure pursuit: steer towards the path point
+    ``lookahead`` metres beyond the robot's progress along the path, with the rate
+    ``v * 2 sin(alpha) / lookahead`` (alpha: bearing of that point), rounded to the nearest
+    action. Progress only moves forward, so paths may double back (a U-turn).
+    """
+
+    def __init__(self, paths, lookahead: float = 0.4, action_set: ActionSet = ActionSet()):
+        """``paths``: ``{blocker present (bool): ((x, y), ...)}``, or one path for both."""
+        if not isinstance(paths, dict):
+            paths = {False: paths, True: paths}
+        self.paths = {key: np.asarray(points, dtype=np.float64) for key, points in paths.items()}
+        self.lookahead, self.action_set = lookahead, action_set
+        self.rates = np.asarray(action_set.angular_rates)
+        self.progress = {}
+
+    @staticmethod
+    def _project(points, position, low, high):
+        """Arc length in ``[low, high]`` of the path point nearest to ``position``."""
+        best, best_distance, start = low, math.inf, 0.0
+        for begin, end in zip(points[:-1], points[1:]):
+            segment = end - begin
+            length = float(np.hypot(*segment))
+            along = start + np.clip(np.dot(position - begin, segment) / length ** 2, 0.0, 1.0) \
+                * length
+            along = min(max(along, low), high)
+            if start - 1e-9 <= along <= start + length + 1e-9:
+                point = begin + (along - start) / length * segment
+                distance = float(np.hypot(*(position - point)))
+                if distance < best_distance:
+                    best, best_distance = along, distance
+            start += length
+        return best
+
+    @staticmethod
+    def _point_at(points, along):
+        start = 0.0
+        for begin, end in zip(points[:-1], points[1:]):
+            length = float(np.hypot(*(end - begin)))
+            if along <= start + length:
+                return begin + max(along - start, 0.0) / length * (end - begin)
+            start += length
+        return points[-1]
+
+    def act(self, robot: int, pose, blocker: bool, new_episode: bool) -> int:
+        """Choose the action index for robot ``robot`` at ``pose`` (x, y, yaw)."""
+        points = self.paths[bool(blocker)]
+        position = np.asarray(pose[:2], dtype=np.float64)
+        if new_episode or robot not in self.progress:
+            self.progress[robot] = self._project(points, position, 0.0, math.inf)
+        along = self.progress[robot]
+        along = max(along, self._project(points, position, along - 0.3, along + 0.8))
+        self.progress[robot] = along
+        target = self._point_at(points, along + self.lookahead)
+        bearing = _wrap(math.atan2(target[1] - position[1], target[0] - position[0]) - pose[2])
+        if abs(bearing) >= math.pi / 2:
+            rate = math.copysign(self.rates.max(), bearing)
+        else:
+            rate = self.action_set.forward_speed * 2.0 * math.sin(bearing) / self.lookahead
+        return int(np.argmin(np.abs(self.rates - np.clip(rate, self.rates.min(),
+                                                         self.rates.max()))))
+
+
+TEACHER_PATHS = {
+    'circuit': ((0.7, 1.5), (0.7, 5.0), (5.0, 5.0)),
+    # Blocked: the same as unblocked until the bookshelf has been in view for ~20 steps (the
+    # pursuit looks 0.4 m ahead), then a right swing and a left U-turn in the north-west
+    # corner and the long way round (south, east, north).
+    'circuit2': {False: ((0.65, 0.6), (0.65, 2.5), (3.8, 2.5)),
+                 True: ((0.65, 0.6), (0.65, 1.85), (0.95, 2.15), (0.65, 2.45), (0.4, 2.1),
+                        (0.45, 0.5), (3.8, 0.5), (3.8, 2.5))},
+    # Past the chair on its south side and the trash can on its north side.
+    'levine_world': ((5.0, 6.9), (6.3, 6.85), (7.0, 6.65), (7.8, 6.8), (8.6, 7.1),
+                     (9.6, 7.0), (10.9, 7.0), (10.9, 9.3)),
+}
+"""Expert paths of :class:`PathTeacher` per world (keyed by blocker presence where it matters)."""

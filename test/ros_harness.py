@@ -124,6 +124,13 @@ class NodeProcess:
         """Whether the process is still alive."""
         return self.process.poll() is None
 
+    def send(self, sig) -> None:
+        """Send ``sig`` to the process group without waiting (``stop`` reaps it later)."""
+        try:
+            os.killpg(self.process.pid, sig)
+        except ProcessLookupError:
+            pass
+
     def stop(self, sig=signal.SIGINT, timeout=10.0) -> int:
         """Send ``sig``; SIGKILL the group after ``timeout`` s. Returns the exit code."""
         if self.process.poll() is None:

@@ -171,3 +171,56 @@ def test_trainer_counts_progress_and_restores_counters():
     trainer.restore_counters({'updates': 40, 'env_steps': 7200})
     assert trainer.step().env_steps == 7200 + CONFIG.rollout_steps * 3
     assert trainer.counters['updates'] == 41
+
+
+def always_two(observations):
+    return np.full(len(observations), 2)
+
+
+def test_the_imitation_term_is_the_cross_entropy_to_the_expert_and_drives_the_policy_to_it():
+    config = A2CConfig(rollout_steps=6, learning_rate=3e-3, imitation_weight=5.0,
+                       entropy_coefficient=0.0)
+    policy = build_policy('ma_ac_ar', SMALL, 3, seed=0)
+    trainer = Trainer(vector_env(), policy, config, seed=0, expert=always_two)
+    rollout, _ = trainer.collect()
+    assert rollout.expert_actions.shape == rollout.actions.shape
+    assert bool((rollout.expert_actions == 2).all())
+    unroll = policy.unroll(rollout.scans, rollout.initial_state, rollout.episode_starts)
+    expected = torch.nn.functional.cross_entropy(unroll.logits[:-1].flatten(0, 1),
+                                                 torch.full((6 * 3,), 2))
+    first = a2c_update(policy, trainer.optimizer, rollout, config)
+    assert first.imitation_loss == pytest.approx(float(expected.detach()), rel=1e-5)
+    history = trainer.train(40)
+    assert history[-1].update.imitation_loss < 0.5 * first.imitation_loss
+    assert history[-1].update.expert_agreement == 1.0
+
+
+def test_without_an_expert_or_its_weight_the_update_has_no_imitation_term():
+    policy = build_policy('ac', SMALL, 3, seed=0)
+    assert Trainer(vector_env(), policy, CONFIG, seed=0).step().update.imitation_loss is None
+    unweighted = Trainer(vector_env(), policy, CONFIG, seed=0, expert=always_two).step()
+    assert unweighted.update.imitation_loss is None and unweighted.update.applied
+
+
+def test_expert_labels_come_with_every_step_of_a_rollout_or_none():
+    storage = RolloutStorage(steps=2, envs=2, beams=100)
+    storage.begin(build_policy('ac', SMALL, 3).initial_state(2), np.zeros((2, 100)),
+                  [True, True])
+    storage.append([0, 0], [0, 0], np.zeros((2, 100)), [False, False], expert_actions=[1, 1])
+    with pytest.raises(RLError, match='every step'):
+        storage.append([0, 0], [0, 0], np.zeros((2, 100)), [False, False])
+
+
+def test_the_reward_scale_multiplies_the_rewards_in_the_returns():
+    trainer = Trainer(vector_env(), build_policy('ac', SMALL, 3, seed=0), CONFIG, seed=0)
+    rollout, _ = trainer.collect()
+    rollout = rollout._replace(rewards=torch.ones_like(rollout.rewards))
+    returns = {}
+    for scale in (0.0, 1.0, 2.0):
+        policy = build_policy('ac', SMALL, 3, seed=0)
+        config = A2CConfig(rollout_steps=6, learning_rate=1e-3, reward_scale=scale)
+        returns[scale] = a2c_update(policy, make_optimizer(policy, config), rollout,
+                                    config).mean_return
+    # The bootstrap term is the same for all three, the reward sums scale linearly.
+    assert returns[2.0] - returns[1.0] == pytest.approx(returns[1.0] - returns[0.0], rel=1e-5)
+    assert returns[1.0] - returns[0.0] > 1.0

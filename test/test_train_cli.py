@@ -1,6 +1,7 @@
 """macn_train / macn_eval smoke tests: tiny run, resume, evaluation, shipped weights, bad input."""
 
 import csv
+from dataclasses import replace
 import json
 from pathlib import Path
 
@@ -8,6 +9,8 @@ from macn_nav.checkpoint import load_checkpoint
 from macn_nav.cli import evaluate, train
 from macn_nav.weights import default_checkpoint
 import pytest
+from sim_bridge.scripted import PathTeacher, TEACHER_PATHS
+import yaml
 
 TINY = ['--world', 'circuit', '--variant', 'ma_ac_ar', '--num-envs', '2', '--no-progress']
 # Episodes capped at 40 steps: a few 30-step rollouts of 2 envs finish several of them.
@@ -150,3 +153,31 @@ def test_eval_refuses_a_checkpoint_for_other_actions_or_scans(tiny_run, tmp_path
     narrow = tmp_path / 'narrow.safetensors'
     save_checkpoint(narrow, policy, CheckpointMeta(ActionSet(), ScanSpec(fov=3.0)))
     assert 'scans' in _eval_error(narrow, capsys)
+
+
+def test_imitation_labels_the_first_episodes_with_the_teacher_then_stops(tmp_path):
+    settings = replace(train.TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), episodes=8,
+                       num_envs=2, imitation_episodes=2, variant='ma_ac_ar')
+    settings = replace(settings, a2c=replace(settings.a2c, imitation_weight=1.0))
+    run = train.Run(settings, tmp_path / 'imitation', resume=False, command='test')
+    teacher, batch = PathTeacher(TEACHER_PATHS['circuit']), run.env.env.batch
+    assert list(run.trainer.expert(run.trainer.observations)) == [
+        teacher.act(index, batch.poses[index], False, True) for index in range(2)]
+    while not run.done():
+        run.step()
+    assert run.trainer.expert is None
+    run.finish()
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    events = EventAccumulator(str(tmp_path / 'imitation' / 'tensorboard'))
+    events.Reload()
+    agreement = [event.value for event in events.Scalars('update/expert_agreement')]
+    assert 0 < len(agreement) < run.progress.updates
+    assert all(0.0 <= value <= 1.0 for value in agreement)
+    assert len(events.Scalars('update/total_loss')) == run.progress.updates
+
+
+def test_imitation_needs_a_world_with_a_teacher_path():
+    with pytest.raises(train.TrainError, match='no teacher path'):
+        train.TrainSettings(world='map:/somewhere/map.yaml', imitation_episodes=10)
+    with pytest.raises(train.TrainError, match='imitation_episodes'):
+        train.TrainSettings(imitation_episodes=-1)

@@ -38,6 +38,7 @@ from macn_nav.scan import ScanSpec
 import numpy as np
 from sim_bridge.env import VectorScarabEnv
 from sim_bridge.geometry import SimError
+from sim_bridge.scripted import PathTeacher, TEACHER_PATHS
 from sim_bridge.worlds import get_world
 import torch
 import yaml
@@ -88,6 +89,13 @@ class TrainSettings:
     centre line from start to goal), heading along it: episodes near the goal let the goal
     reward be found and its value spread back (a start curriculum; 0 disables it)."""
 
+    imitation_episodes: int = 0
+    """Episodes at the start of the run in which a privileged teacher
+    (:class:`sim_bridge.scripted.PathTeacher`: pure pursuit on the world's teacher path, from
+    the true pose) labels every state the policy visits with its action, for the imitation
+    term of weight ``a2c.imitation_weight`` (DAgger); afterwards training is A2C (+AR) alone.
+    0: no teacher (the paper's setting)."""
+
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -112,6 +120,12 @@ class TrainSettings:
                 raise TrainError(f'{name} must be a positive integer, got {value!r}')
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise TrainError(f'seed must be an integer >= 0, got {self.seed!r}')
+        if isinstance(self.imitation_episodes, bool) or \
+                not isinstance(self.imitation_episodes, int) or self.imitation_episodes < 0:
+            raise TrainError('imitation_episodes must be an integer >= 0, got '
+                             f'{self.imitation_episodes!r}')
+        if self.imitation_episodes and self.world not in TEACHER_PATHS:
+            raise TrainError(f'world {self.world} has no teacher path for imitation_episodes')
         if not (isinstance(self.route_start_fraction, (int, float))
                 and 0.0 <= self.route_start_fraction <= 1.0):
             raise TrainError('route_start_fraction must be in [0, 1], got '
@@ -319,11 +333,25 @@ class Run:
         # replay the first session's starts.
         session_seed = settings.seed + 10_000 * self.progress.sessions
         self.trainer = Trainer(self.env, policy, settings.a2c, seed=session_seed,
-                               optimizer=optimizer)
+                               optimizer=optimizer, expert=self._expert())
         self.progress.sessions += 1
         self.recent = []
         self._read_history()
         self._writer = None
+
+    def _expert(self):
+        """Return the world's path teacher as ``(B, D) -> (B,)`` while imitation lasts."""
+        if self.progress.episodes >= self.settings.imitation_episodes:
+            return None
+        teacher = PathTeacher(TEACHER_PATHS[self.settings.world], action_set=self.action_set)
+        batch = self.env.env.batch
+
+        def label(observations):
+            # The teacher reads the true state of each robot the observations came from.
+            return np.array([teacher.act(index, batch.poses[index], batch.blocker[index],
+                                         batch.steps[index] == 0)
+                             for index in range(len(observations))])
+        return label
 
     def _restore(self):
         try:
@@ -401,6 +429,9 @@ class Run:
     def step(self):
         """One rollout + update; logs the episodes it finished; returns how many."""
         started = time.monotonic()
+        if self.trainer.expert is not None and \
+                self.progress.episodes >= self.settings.imitation_episodes:
+            self.trainer.expert = None
         result = self.trainer.step()
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
         self.progress.updates += 1
@@ -428,7 +459,7 @@ class Run:
         stats = result.update
         for name in ('total_loss', 'policy_loss', 'value_loss', 'entropy', 'grad_norm',
                      'state_prediction_loss', 'reward_prediction_loss',
-                     'action_prediction_loss'):
+                     'action_prediction_loss', 'imitation_loss', 'expert_agreement'):
             value = getattr(stats, name)
             if value is not None:
                 self.writer.add_scalar(f'update/{name}', value, self.progress.env_steps)

@@ -39,6 +39,19 @@ class A2CConfig:
     reward_prediction_bound: float = 2.0
     """``eta_RP``, bound on ``L_RP`` for it to be used as pseudo-reward ``r_RP`` (paper: 2)."""
 
+    reward_scale: float = 1.0
+    """
+    Factor on the trained reward ``r_t + r_SP + r_RP`` before the returns (not in the paper:
+    with the +500 goal the unscaled value error swamps every other gradient; 1 keeps it as is).
+    """
+
+    imitation_weight: float = 0.0
+    """
+    ``lambda_IM``, weight of ``L_IM = -E[log pi(a*_t | s_t)]``, the cross-entropy to the action
+    ``a*_t`` a scripted expert would take in the visited state (DAgger-style warm start; not in
+    the paper; 0 disables it, and rollouts without expert labels ignore it).
+    """
+
     learning_rate: float = 1e-4
     """Adam step size (paper §V.A: 0.0001)."""
 

@@ -47,6 +47,12 @@ class Rollout(NamedTuple):
     initial_state: RecurrentState
     """Recurrent state before ``scans[0]`` (and before its episode-start reset)."""
 
+    expert_actions: Optional[torch.Tensor] = None
+    """
+    ``a*_t``, int64 ``(T, B)``: what a scripted expert would have done in ``scans[t]``, for
+    the imitation term; None when the rollout was collected without an expert.
+    """
+
     @property
     def dones(self) -> torch.Tensor:
         """Say, as bool ``(T, B)``, whether transition ``t`` ended its episode."""
@@ -88,6 +94,8 @@ class RolloutStorage:
         self._rewards = np.zeros((steps, envs), dtype=np.float32)
         self._next_scans = np.zeros((steps, envs, beams), dtype=np.float32)
         self._next_valid = np.zeros((steps, envs), dtype=bool)
+        self._expert_actions = np.zeros((steps, envs), dtype=np.int64)
+        self._labelled = False
         self._state = None
         self._filled = 0
 
@@ -97,8 +105,10 @@ class RolloutStorage:
         self._scans[0] = self._checked_scans(scans)
         self._starts[0] = episode_start
         self._filled = 0
+        self._labelled = False
 
-    def append(self, actions, rewards, scans, dones, final_scans: Optional[dict] = None):
+    def append(self, actions, rewards, scans, dones, final_scans: Optional[dict] = None,
+               expert_actions=None):
         """
         Record one environment step.
 
@@ -107,10 +117,17 @@ class RolloutStorage:
             observation of the next episode where ``dones``).
         :param dones: bool ``(B,)``, the step ended the episode (terminated or truncated).
         :param final_scans: ``{env index: final observation (D,)}`` for ended episodes.
+        :param expert_actions: ``a*_t`` ``(B,)`` for the observations the step acted on, given
+            at every step of a rollout or at none.
         """
         if self._state is None or self._filled == self.steps:
             raise RLError('RolloutStorage.append needs begin() and at most T steps')
         step = self._filled
+        if (expert_actions is not None) != self._labelled and step > 0:
+            raise RLError('expert actions must be given at every step of a rollout or at none')
+        self._labelled = expert_actions is not None
+        if self._labelled:
+            self._expert_actions[step] = np.asarray(expert_actions).reshape(self.envs)
         rewards = np.asarray(rewards, dtype=np.float32).reshape(self.envs)
         dones = np.asarray(dones, dtype=bool).reshape(self.envs)
         scans = self._checked_scans(scans)
@@ -139,7 +156,8 @@ class RolloutStorage:
                        torch.from_numpy(self._actions.copy()),
                        torch.from_numpy(self._rewards.copy()),
                        torch.from_numpy(self._next_scans.copy()),
-                       torch.from_numpy(self._next_valid.copy()), self._state)
+                       torch.from_numpy(self._next_valid.copy()), self._state,
+                       torch.from_numpy(self._expert_actions.copy()) if self._labelled else None)
 
     def _checked_scans(self, scans, single: bool = False) -> np.ndarray:
         shape = (self.beams,) if single else (self.envs, self.beams)

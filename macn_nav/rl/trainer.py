@@ -15,6 +15,10 @@ mode fits it as is):
 
 Environments that announce ``metadata['autoreset_mode']`` "next step" are refused: their
 extra reset step would be trained on as if it were a real transition.
+
+An optional ``expert`` (observations ``(B, D)`` -> actions ``(B,)``) labels every visited
+observation with the action it would take; the policy still chooses what is executed, so the
+labels cover the states the policy itself reaches (DAgger) for the update's imitation term.
 """
 
 from dataclasses import dataclass
@@ -69,11 +73,13 @@ class Trainer:
     """Collects ``T``-step rollouts from ``env`` with ``policy.act`` and updates the policy."""
 
     def __init__(self, env, policy: MACNPolicy, config: A2CConfig = A2CConfig(),
-                 seed: int = 0, optimizer: Optional[torch.optim.Optimizer] = None):
+                 seed: int = 0, optimizer: Optional[torch.optim.Optimizer] = None,
+                 expert: Optional[Callable[[np.ndarray], np.ndarray]] = None):
         mode = (getattr(env, 'metadata', None) or {}).get('autoreset_mode')
         if mode is not None and 'next' in str(getattr(mode, 'value', mode)).lower():
             raise RLError('environment autoresets on the next step; use same-step autoreset')
         self.env, self.policy, self.config = env, policy, config
+        self.expert = expert
         self.envs = int(env.num_envs)
         self.optimizer = optimizer if optimizer is not None else make_optimizer(policy, config)
         self.generator = torch.Generator().manual_seed(seed)
@@ -94,10 +100,11 @@ class Trainer:
         for _ in range(self.config.rollout_steps):
             decision = self.policy.act(self.observations, self.state, self.episode_start,
                                        generator=self.generator)
+            labels = None if self.expert is None else self.expert(self.observations)
             observations, rewards, terminated, truncated, info = self.env.step(decision.actions)
             dones = np.logical_or(terminated, truncated).reshape(self.envs)
             self.storage.append(decision.actions, rewards, observations, dones,
-                                _final_observations(info, dones))
+                                _final_observations(info, dones), labels)
             self._returns += np.asarray(rewards, dtype=np.float64).reshape(self.envs)
             self._lengths += 1
             for env in np.flatnonzero(dones):

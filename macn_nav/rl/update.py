@@ -6,11 +6,14 @@ For a rollout of ``T x B`` transitions the update
 1. recomputes the policy from the rollout's saved recurrent state (:meth:`MACNPolicy.unroll`);
 2. for AR variants, evaluates SP / RP / AP on ``(phi(s_t), a_t, r_t, phi(s_{t+1}))`` and forms
    the trained reward ``r_t + r_SP + r_RP`` (pseudo-rewards bounded by ``eta``, no gradient);
-3. computes the n-step returns ``V_t^targ`` bootstrapped from ``V(s_T)`` and the advantage
+3. computes the n-step returns ``V_t^targ`` of the trained reward times ``reward_scale``,
+   bootstrapped from ``V(s_T)`` and the advantage
    ``A_t = V_t^targ - V(s_t)`` (no gradient through the target);
 4. minimises ``L_total = L_AC + lambda_SP L_SP + lambda_RP L_RP + lambda_AP L_AP`` with
    ``L_AC = -E[log pi(a_t | s_t) A_t] + alpha E[(V(s_t) - V_t^targ)^2] - beta E[S[pi](s_t)]``,
-   the negated objective of eq. ac / acenc;
+   the negated objective of eq. ac / acenc; plus ``lambda_IM L_IM``, the cross-entropy to a
+   scripted expert's actions, when the rollout carries them and ``lambda_IM > 0`` (an
+   imitation warm start, not in the paper);
 5. clips the global gradient norm and takes one Adam step, unless the loss or any gradient is
    non-finite: then nothing is applied (weights and optimizer state stay as they were) and
    :class:`UpdateStats` says why.
@@ -70,6 +73,12 @@ class UpdateStats:
 
     mean_reward_pseudo_reward: Optional[float] = None
     """Mean ``r_RP`` per transition."""
+
+    imitation_loss: Optional[float] = None
+    """``L_IM``; None when the update had no expert term."""
+
+    expert_agreement: Optional[float] = None
+    """Share of steps where the most likely action is the expert's; None without expert."""
 
 
 def make_optimizer(policy: MACNPolicy, config: A2CConfig) -> torch.optim.Adam:
@@ -139,7 +148,8 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
             'mean_reward_pseudo_reward': _number(reward_reward.mean()),
         }
 
-    returns = n_step_returns(rewards, rollout.dones, unroll.values[-1], config.discount)
+    returns = n_step_returns(rewards * config.reward_scale, rollout.dones, unroll.values[-1],
+                             config.discount)
     advantages = returns - values.detach()
     log_probabilities = functional.log_softmax(logits, dim=-1)
     chosen = log_probabilities.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
@@ -148,6 +158,13 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
     value_loss = (values - returns).pow(2).mean()
     total_loss = (policy_loss + config.value_coefficient * value_loss
                   - config.entropy_coefficient * entropy + auxiliary_loss)
+    if rollout.expert_actions is not None and config.imitation_weight > 0.0:
+        imitation_loss = functional.cross_entropy(logits.flatten(0, 1),
+                                                  rollout.expert_actions.flatten())
+        total_loss = total_loss + config.imitation_weight * imitation_loss
+        auxiliary['imitation_loss'] = _number(imitation_loss)
+        auxiliary['expert_agreement'] = _number(
+            (logits.argmax(dim=-1) == rollout.expert_actions).float().mean())
 
     def stats(applied, reason, grad_norm):
         return UpdateStats(applied, reason, _number(total_loss), _number(policy_loss),
