@@ -46,13 +46,16 @@ def episodes_to(rows, threshold: float = 0.9, window: int = 100):
     return None
 
 
-def run_cell(world, variant, seed, episodes, eval_episodes, tail, out: Path) -> dict:
-    """Train and score one (world, variant, seed)."""
+def run_cell(world, variant, seed, episodes, eval_episodes, tail, out: Path,
+             imitation_episodes=None) -> dict:
+    """Train and score one (world, variant, seed); ``imitation_episodes`` overrides the preset."""
     preset = default_preset(world)
     settings = load_preset(preset) if preset is not None else TrainSettings(world=world)
-    settings = TrainSettings.from_dict({**settings.to_dict(), 'world': world,
-                                        'variant': variant, 'seed': seed,
-                                        'episodes': episodes, 'steps': None})
+    overrides = {'world': world, 'variant': variant, 'seed': seed, 'episodes': episodes,
+                 'steps': None}
+    if imitation_episodes is not None:
+        overrides['imitation_episodes'] = imitation_episodes
+    settings = TrainSettings.from_dict({**settings.to_dict(), **overrides})
     directory = out / world / variant / f'seed_{seed}'
     started = time.monotonic()
     run = train(settings, directory, command=f'bench/ablation.py {world} {variant} {seed}',
@@ -73,18 +76,18 @@ def run_cell(world, variant, seed, episodes, eval_episodes, tail, out: Path) -> 
             'csv': str(directory / 'episodes.csv')}
 
 
-def _mean_std(values, digits=1):
+def mean_std(values, digits=1):
     values = [value for value in values if value is not None]
     if not values:
         return '—'
     return f'{np.mean(values):.{digits}f} ± {np.std(values):.{digits}f}'
 
 
-def table(cells, worlds, episodes, seeds) -> str:
+def table(cells, worlds, episodes, seeds, imitation="the presets'") -> str:
     """Markdown: Table I layout (reward) and the success / speed figures per variant."""
-    lines = [f'Budget: {episodes} training episodes per run, seeds {seeds}; mean ± std across '
-             'seeds. Paper: Table I (average reward over 500 episodes after 4,000 training '
-             'episodes).', '',
+    lines = [f'Budget: {episodes} training episodes per run ({imitation} imitation warm '
+             f'start), seeds {seeds}; mean ± std across seeds. Paper: Table I (average reward '
+             'over 500 episodes after 4,000 training episodes).', '',
              '| variant | ' + ' | '.join(f'{world} ours | {world} paper' for world in worlds)
              + ' |', '|---|' + '---|---|' * len(worlds)]
     for variant in VARIANTS:
@@ -92,7 +95,7 @@ def table(cells, worlds, episodes, seeds) -> str:
         for world in worlds:
             mine = [cell['tail_reward'] for cell in cells
                     if cell['world'] == world and cell['variant'] == variant]
-            row += [_mean_std(mine), f'{PAPER_TABLE_I[variant][world]:g}']
+            row += [mean_std(mine), f'{PAPER_TABLE_I[variant][world]:g}']
         lines.append('| ' + ' | '.join(row) + ' |')
     lines += ['', '| world | variant | final rolling success | eval success sampled | '
               'eval success greedy | episodes to 90 % (runs reaching it) | env steps/s |',
@@ -107,11 +110,11 @@ def table(cells, worlds, episodes, seeds) -> str:
                        if cell['episodes_to_90'] is not None]
             lines.append(
                 f'| {world} | {variant} | '
-                f'{_mean_std([c["final_rolling_success"] for c in group], 2)} | '
-                f'{_mean_std([c["eval_success_sampled"] for c in group], 2)} | '
-                f'{_mean_std([c["eval_success_greedy"] for c in group], 2)} | '
-                f'{_mean_std(reached, 0)} ({len(reached)}/{len(group)}) | '
-                f'{_mean_std([c["steps_per_s"] for c in group], 0)} |')
+                f'{mean_std([c["final_rolling_success"] for c in group], 2)} | '
+                f'{mean_std([c["eval_success_sampled"] for c in group], 2)} | '
+                f'{mean_std([c["eval_success_greedy"] for c in group], 2)} | '
+                f'{mean_std(reached, 0)} ({len(reached)}/{len(group)}) | '
+                f'{mean_std([c["steps_per_s"] for c in group], 0)} |')
     return '\n'.join(lines) + '\n'
 
 
@@ -125,6 +128,9 @@ def main(argv=None) -> int:
     parser.add_argument('--eval-episodes', type=int, default=50)
     parser.add_argument('--tail', type=int, default=100,
                         help='training episodes averaged for the reward column')
+    parser.add_argument('--imitation-episodes', type=int,
+                        help="warm-start episodes (default: the presets'; 0: the paper's "
+                             'setting, no teacher)')
     parser.add_argument('--out', type=Path, default=Path('runs/ablation'))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)  # small batches: one thread per process is fastest on 2 cores
@@ -133,7 +139,7 @@ def main(argv=None) -> int:
         for variant in args.variants:
             for seed in args.seeds:
                 cells.append(run_cell(world, variant, seed, args.episodes, args.eval_episodes,
-                                      args.tail, args.out))
+                                      args.tail, args.out, args.imitation_episodes))
                 print(json.dumps(cells[-1]), file=sys.stderr)
         groups = [[cell['csv'] for cell in cells
                    if cell['world'] == world and cell['variant'] == variant]
@@ -141,7 +147,9 @@ def main(argv=None) -> int:
         plot_learning_curves(groups, args.out / f'curves_{world}.png',
                              f'{world}: {args.episodes} episodes, seeds {args.seeds}',
                              labels=args.variants)
-    markdown = table(cells, args.worlds, args.episodes, args.seeds)
+    imitation = ("the presets'" if args.imitation_episodes is None
+                 else f'{args.imitation_episodes}-episode')
+    markdown = table(cells, args.worlds, args.episodes, args.seeds, imitation)
     (args.out / 'ablation.md').write_text(markdown)
     print(markdown)
     print(json.dumps({'episodes': args.episodes, 'seeds': args.seeds, 'cells': cells}))

@@ -4,12 +4,13 @@
 # warm start from a privileged path teacher before pure A2C (+AR).
 world: circuit2
 variant: ma_ac_ar
-episodes: 3000              # paper Table I: 4,000 training episodes
+episodes: 4000              # paper Table I: 4,000 training episodes
 num_envs: 16                # parallel actors (not given in the paper)
 seed: 0
 random_start: true          # starts drawn from the world's start region
 route_start_fraction: 0.0   # share of episodes started anywhere on the route
-imitation_episodes: 1500    # DAgger warm start from sim_bridge.scripted.PathTeacher (not in the paper)
+imitation_episodes: 3000    # DAgger warm start from sim_bridge.scripted.PathTeacher (not in the paper)
+demonstration_fraction: 0.3 # of those, driven by the teacher: the policy sees the whole detour
 randomization: nominal
 episode_steps: 500          # paper: 500-step episodes
 checkpoint_every: 250
@@ -25,6 +26,6 @@ a2c:
   state_prediction_bound: 2.0    # paper: eta_SP
   reward_prediction_bound: 2.0   # paper: eta_RP
   reward_scale: 0.01        # not in the paper: keeps the value error from swamping the update
-  imitation_weight: 1.0     # lambda_IM of the warm start (not in the paper)
+  imitation_weight: 2.0     # lambda_IM of the warm start (not in the paper)
   learning_rate: 0.0005     # paper: 1e-4
   max_grad_norm: 0.5

@@ -47,3 +47,15 @@ def test_bringup_runs_episodes_end_to_end_and_records_them(ros_domain, tmp_path)
         [sys.executable, '-m', 'macn_nav.cli.bag', 'evaluate', str(bag), '--checkpoint',
          str(other)], capture_output=True, text=True, timeout=120).stdout.splitlines()[-1])
     assert different['max_probability_difference'] > 1e-3
+
+
+def test_the_shipped_circuit_weights_reach_the_goal_over_ros(ros_domain):
+    """`make demo`'s job: the packaged weights drive the simulated robot to the goal."""
+    result = subprocess.run(
+        [sys.executable, '-m', 'macn_nav.cli.bringup', '--world', 'circuit', '--episodes', '5',
+         '--real-time-factor', '3', '--timeout', '240', '--json'],
+        env=ros_environment(ros_domain), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert summary['episodes'] == 5
+    assert summary['outcomes'].get('goal', 0) >= 4, summary

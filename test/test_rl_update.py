@@ -224,3 +224,13 @@ def test_the_reward_scale_multiplies_the_rewards_in_the_returns():
     # The bootstrap term is the same for all three, the reward sums scale linearly.
     assert returns[2.0] - returns[1.0] == pytest.approx(returns[1.0] - returns[0.0], rel=1e-5)
     assert returns[1.0] - returns[0.0] > 1.0
+
+
+def test_demonstrating_environments_execute_the_expert_action_and_record_it():
+    policy = build_policy('ac', SMALL, 3, seed=0)
+    trainer = Trainer(vector_env(), policy, CONFIG, seed=0, expert=always_two,
+                      demonstrating=lambda: np.array([True, False, True]))
+    rollout, _ = trainer.collect()
+    assert bool((rollout.actions[:, [0, 2]] == 2).all())
+    assert not bool((rollout.actions[:, 1] == 2).all())
+    assert bool((rollout.expert_actions == 2).all())

@@ -157,7 +157,8 @@ def test_eval_refuses_a_checkpoint_for_other_actions_or_scans(tiny_run, tmp_path
 
 def test_imitation_labels_the_first_episodes_with_the_teacher_then_stops(tmp_path):
     settings = replace(train.TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), episodes=8,
-                       num_envs=2, imitation_episodes=2, variant='ma_ac_ar')
+                       num_envs=2, imitation_episodes=2, demonstration_fraction=0.5,
+                       variant='ma_ac_ar')
     settings = replace(settings, a2c=replace(settings.a2c, imitation_weight=1.0))
     run = train.Run(settings, tmp_path / 'imitation', resume=False, command='test')
     teacher, batch = PathTeacher(TEACHER_PATHS['circuit']), run.env.env.batch
@@ -174,6 +175,9 @@ def test_imitation_labels_the_first_episodes_with_the_teacher_then_stops(tmp_pat
     assert 0 < len(agreement) < run.progress.updates
     assert all(0.0 <= value <= 1.0 for value in agreement)
     assert len(events.Scalars('update/total_loss')) == run.progress.updates
+    rows = _rows(tmp_path / 'imitation' / 'episodes.csv')
+    demonstrated = [row['demonstrated'] == '1' for row in rows]
+    assert any(demonstrated) and not any(demonstrated[4:])  # only while imitating
 
 
 def test_imitation_needs_a_world_with_a_teacher_path():
@@ -181,3 +185,5 @@ def test_imitation_needs_a_world_with_a_teacher_path():
         train.TrainSettings(world='map:/somewhere/map.yaml', imitation_episodes=10)
     with pytest.raises(train.TrainError, match='imitation_episodes'):
         train.TrainSettings(imitation_episodes=-1)
+    with pytest.raises(train.TrainError, match='demonstration_fraction'):
+        train.TrainSettings(demonstration_fraction=1.5)

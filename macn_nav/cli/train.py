@@ -44,8 +44,8 @@ import torch
 import yaml
 
 PARAMS_DIR = Path(__file__).resolve().parents[2] / 'params'
-CSV_FIELDS = ('episode', 'env_steps', 'env', 'route_start', 'outcome', 'reward', 'length',
-              'rolling_success', 'rolling_reward', 'wall_time')
+CSV_FIELDS = ('episode', 'env_steps', 'env', 'route_start', 'demonstrated', 'outcome', 'reward',
+              'length', 'rolling_success', 'rolling_reward', 'wall_time')
 STATE_FILE = 'training_state.safetensors'
 
 
@@ -96,6 +96,12 @@ class TrainSettings:
     term of weight ``a2c.imitation_weight`` (DAgger); afterwards training is A2C (+AR) alone.
     0: no teacher (the paper's setting)."""
 
+    demonstration_fraction: float = 0.0
+    """Share of the imitation episodes that the teacher drives itself (DAgger's mixture
+    ``beta``; the policy is labelled and trained on them all the same): they show the policy
+    the far side of a detour that its own early mistakes never reach. Not counted in the
+    rolling success rate."""
+
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -126,10 +132,11 @@ class TrainSettings:
                              f'{self.imitation_episodes!r}')
         if self.imitation_episodes and self.world not in TEACHER_PATHS:
             raise TrainError(f'world {self.world} has no teacher path for imitation_episodes')
-        if not (isinstance(self.route_start_fraction, (int, float))
-                and 0.0 <= self.route_start_fraction <= 1.0):
-            raise TrainError('route_start_fraction must be in [0, 1], got '
-                             f'{self.route_start_fraction!r}')
+        for name in ('route_start_fraction', 'demonstration_fraction'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not 0.0 <= value <= 1.0:
+                raise TrainError(f'{name} must be in [0, 1], got {value!r}')
 
     def to_dict(self) -> dict:
         """Plain-JSON form (training provenance in the checkpoints)."""
@@ -217,35 +224,40 @@ class TrainingEnv:
     The trainer wants ``info['final_obs']`` (rows per env, masked by ``info['_final_obs']``);
     the simulator gives a list of per-env dicts with ``final_observation``. The outcome of each
     ended episode ('goal', 'collision', 'timeout') is queued in env order, the order in which
-    the trainer reports the episodes, with whether it began at a route start. With
-    ``route_starts``, a ``route_fraction`` share of the episodes start at a route point (drawn
+    the trainer reports the episodes, with whether it began at a route start and whether the
+    teacher drove it. With ``route_starts``, a ``route_fraction`` share of the episodes start at
+    a route point; a ``demonstration_fraction`` share is marked ``demonstrating`` (both drawn
     from ``seed``).
     """
 
     metadata = {'autoreset_mode': 'same-step'}
 
     def __init__(self, env: VectorScarabEnv, route_starts: Optional[RouteStarts] = None,
-                 route_fraction: float = 0.0):
+                 route_fraction: float = 0.0, demonstration_fraction: float = 0.0):
         self.env = env
         self.num_envs = env.num_envs
         self.outcomes: List[tuple] = []
         self.route_starts, self.route_fraction = route_starts, route_fraction
+        self.demonstration_fraction = demonstration_fraction
         self.rng = np.random.default_rng(0)
         self.route_started = np.zeros(self.num_envs, dtype=bool)
+        self.demonstrating = np.zeros(self.num_envs, dtype=bool)
 
-    def _maybe_route_start(self, observations, index):
+    def _begin_episode(self, observations, index):
         self.route_started[index] = (self.route_starts is not None
                                      and self.rng.random() < self.route_fraction)
         if self.route_started[index]:
             pose = self.route_starts.sample(self.rng)
             observations[index] = self.env.batch.reset_one(index, {'start': pose})[0]
+        self.demonstrating[index] = (self.demonstration_fraction > 0.0
+                                     and self.rng.random() < self.demonstration_fraction)
 
     def reset(self, seed=None):
         """Reset every env (env ``i`` seeded with ``seed + i``); returns observations."""
         self.rng = np.random.default_rng(seed)
         observations = self.env.reset(seed=seed)[0]
         for index in range(self.num_envs):
-            self._maybe_route_start(observations, index)
+            self._begin_episode(observations, index)
         return observations
 
     def step(self, actions):
@@ -254,8 +266,9 @@ class TrainingEnv:
         finals = [info.get('final_observation') for info in infos]
         for index, info in enumerate(infos):
             if info['outcome'] is not None:
-                self.outcomes.append((index, info['outcome'], bool(self.route_started[index])))
-                self._maybe_route_start(observations, index)
+                self.outcomes.append((index, info['outcome'], bool(self.route_started[index]),
+                                      bool(self.demonstrating[index])))
+                self._begin_episode(observations, index)
         return observations, rewards, terminated, truncated, {
             'final_obs': finals, '_final_obs': np.array([row is not None for row in finals])}
 
@@ -328,12 +341,15 @@ class Run:
             if not world.route:
                 raise TrainError(f'world {world.name} has no route for route starts')
             route = RouteStarts(world.route, goal_margin=getattr(world.goal, 'radius', 0.5) + 0.3)
-        self.env = TrainingEnv(simulator, route, settings.route_start_fraction)
+        imitating = self.progress.episodes < settings.imitation_episodes
+        self.env = TrainingEnv(simulator, route, settings.route_start_fraction,
+                               settings.demonstration_fraction if imitating else 0.0)
         # A resumed session reseeds the envs past the episodes already played, so it does not
         # replay the first session's starts.
         session_seed = settings.seed + 10_000 * self.progress.sessions
         self.trainer = Trainer(self.env, policy, settings.a2c, seed=session_seed,
-                               optimizer=optimizer, expert=self._expert())
+                               optimizer=optimizer, expert=self._expert(),
+                               demonstrating=lambda: self.env.demonstrating)
         self.progress.sessions += 1
         self.recent = []
         self._read_history()
@@ -381,7 +397,8 @@ class Run:
             rows = [row for row in csv.DictReader(handle)
                     if int(row['episode']) <= self.progress.episodes]
         self.recent = [(row['outcome'] == 'goal', float(row['reward'])) for row in rows
-                       if row['route_start'] == '0' or self._all_route_starts()][
+                       if self._counted(row['route_start'] == '1',
+                                        row.get('demonstrated') == '1')][
             -self.settings.rolling_window:]
         # Rows logged after the last saved state are dropped: they will be played again.
         self._write_rows(rows, mode='w')
@@ -404,15 +421,17 @@ class Run:
                                          purge_step=self.progress.episodes + 1)
         return self._writer
 
-    def _all_route_starts(self) -> bool:
-        return self.settings.route_start_fraction >= 1.0
+    def _counted(self, route_start: bool, demonstrated: bool) -> bool:
+        """Whether an episode counts in the rolling figures (see :meth:`rolling`)."""
+        return not demonstrated and (not route_start or self.settings.route_start_fraction >= 1.0)
 
     def rolling(self):
         """
         ``(success rate, mean reward)`` over the last ``rolling_window`` episodes.
 
         Route-start episodes (easier: some begin next to the goal) are left out unless every
-        episode is one, so the figures measure the task from the world's own starts.
+        episode is one, and so are the teacher's demonstrations, so the figures measure the
+        policy on the task from the world's own starts.
         """
         if not self.recent:
             return 0.0, 0.0
@@ -432,21 +451,23 @@ class Run:
         if self.trainer.expert is not None and \
                 self.progress.episodes >= self.settings.imitation_episodes:
             self.trainer.expert = None
+            self.env.demonstration_fraction = 0.0
         result = self.trainer.step()
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
         self.progress.updates += 1
         rows = []
         for episode in result.episodes:
-            env, outcome, route_start = self.env.outcomes.pop(0)
+            env, outcome, route_start, demonstrated = self.env.outcomes.pop(0)
             if env != episode.env:
                 raise TrainError(f'episode bookkeeping out of step: env {env} vs {episode.env}')
             self.progress.episodes += 1
-            if not route_start or self._all_route_starts():
+            if self._counted(route_start, demonstrated):
                 self.recent = (self.recent + [(outcome == 'goal', episode.total_reward)])[
                     -self.settings.rolling_window:]
             success, reward = self.rolling()
             rows.append({'episode': self.progress.episodes, 'env_steps': self.progress.env_steps,
-                         'env': env, 'route_start': int(route_start), 'outcome': outcome,
+                         'env': env, 'route_start': int(route_start),
+                         'demonstrated': int(demonstrated), 'outcome': outcome,
                          'reward': episode.total_reward,
                          'length': episode.length, 'rolling_success': round(success, 4),
                          'rolling_reward': round(reward, 3),

@@ -17,8 +17,11 @@ Environments that announce ``metadata['autoreset_mode']`` "next step" are refuse
 extra reset step would be trained on as if it were a real transition.
 
 An optional ``expert`` (observations ``(B, D)`` -> actions ``(B,)``) labels every visited
-observation with the action it would take; the policy still chooses what is executed, so the
-labels cover the states the policy itself reaches (DAgger) for the update's imitation term.
+observation with the action it would take; the policy chooses what is executed, so the labels
+cover the states the policy itself reaches (DAgger) for the update's imitation term. Where the
+optional ``demonstrating()`` (-> bool ``(B,)``) is true, the expert's action is executed
+instead (DAgger's mixture): those episodes reach states the policy's own early mistakes never
+would, and the rollout records the executed actions.
 """
 
 from dataclasses import dataclass
@@ -74,12 +77,13 @@ class Trainer:
 
     def __init__(self, env, policy: MACNPolicy, config: A2CConfig = A2CConfig(),
                  seed: int = 0, optimizer: Optional[torch.optim.Optimizer] = None,
-                 expert: Optional[Callable[[np.ndarray], np.ndarray]] = None):
+                 expert: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+                 demonstrating: Optional[Callable[[], np.ndarray]] = None):
         mode = (getattr(env, 'metadata', None) or {}).get('autoreset_mode')
         if mode is not None and 'next' in str(getattr(mode, 'value', mode)).lower():
             raise RLError('environment autoresets on the next step; use same-step autoreset')
         self.env, self.policy, self.config = env, policy, config
-        self.expert = expert
+        self.expert, self.demonstrating = expert, demonstrating
         self.envs = int(env.num_envs)
         self.optimizer = optimizer if optimizer is not None else make_optimizer(policy, config)
         self.generator = torch.Generator().manual_seed(seed)
@@ -100,10 +104,14 @@ class Trainer:
         for _ in range(self.config.rollout_steps):
             decision = self.policy.act(self.observations, self.state, self.episode_start,
                                        generator=self.generator)
-            labels = None if self.expert is None else self.expert(self.observations)
-            observations, rewards, terminated, truncated, info = self.env.step(decision.actions)
+            actions, labels = decision.actions, None
+            if self.expert is not None:
+                labels = np.asarray(self.expert(self.observations)).reshape(self.envs)
+                if self.demonstrating is not None:
+                    actions = np.where(self.demonstrating(), labels, actions)
+            observations, rewards, terminated, truncated, info = self.env.step(actions)
             dones = np.logical_or(terminated, truncated).reshape(self.envs)
-            self.storage.append(decision.actions, rewards, observations, dones,
+            self.storage.append(actions, rewards, observations, dones,
                                 _final_observations(info, dones), labels)
             self._returns += np.asarray(rewards, dtype=np.float64).reshape(self.envs)
             self._lengths += 1

@@ -1,0 +1,229 @@
+"""
+The standard peers on the same env as ``macn_train``: SB3 A2C / PPO, sb3-contrib RecurrentPPO.
+
+Each peer trains on ``--num-envs`` :class:`~sim_bridge.env.ScarabNavEnv` robots (random starts,
+nominal simulator, rewards times ``--reward-scale`` like our presets) for ``--steps``
+environment steps per seed, then is scored from the world's fixed start (``--eval-episodes``,
+sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar`` preset on the same
+step budget in the same run, so the throughputs compare on one machine state. Written to
+``--out``: ``peers.md`` (episodes to a 90 % rolling success rate, final rolling success,
+evaluation success rates, env steps/s), ``curves_<world>.png`` and one ``episodes.csv`` per
+run; the last stdout line is one JSON object with every run.
+
+Needs the optional peers dependencies: ``pip install -r requirements-peers.txt``.
+
+Example: ``python bench/peers.py --world circuit --steps 400000 --seeds 0 --with-macn``.
+"""
+
+import argparse
+import csv
+import json
+from pathlib import Path
+import sys
+import time
+
+from ablation import episodes_to, mean_std  # noqa: I100 - bench/ sibling module
+import gymnasium as gym
+from macn_nav.checkpoint import load_checkpoint
+from macn_nav.cli.evaluate import evaluate
+from macn_nav.cli.train import default_preset, load_preset, plot_learning_curves, train, \
+    TrainSettings
+import numpy as np
+from sim_bridge.env import ScarabNavEnv
+import torch
+
+PEERS = ('a2c', 'ppo', 'recurrent_ppo')
+FIELDS = ('episode', 'env_steps', 'outcome', 'reward', 'length', 'rolling_success',
+          'rolling_reward')
+
+
+class EpisodeLog:
+    """Outcomes of every finished training episode, across the vectorised envs."""
+
+    def __init__(self, window: int = 100):
+        self.rows, self.window, self.env_steps = [], window, 0
+
+    def add(self, outcome: str, reward: float, length: int):
+        recent = self.rows[-(self.window - 1):] + [{'outcome': outcome, 'reward': reward}]
+        self.rows.append({
+            'episode': len(self.rows) + 1, 'env_steps': self.env_steps, 'outcome': outcome,
+            'reward': reward, 'length': length,
+            'rolling_success': np.mean([row['outcome'] == 'goal' for row in recent]),
+            'rolling_reward': np.mean([row['reward'] for row in recent])})
+
+    def write(self, path: Path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open('w', newline='') as handle:
+            writer = csv.DictWriter(handle, FIELDS)
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+
+class Logged(gym.Wrapper):
+    """Scales the reward for learning; logs each episode's outcome and unscaled reward."""
+
+    def __init__(self, env, log: EpisodeLog, reward_scale: float):
+        super().__init__(env)
+        self.log, self.reward_scale, self.total = log, reward_scale, 0.0
+
+    def reset(self, **kwargs):
+        self.total = 0.0
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(int(action))
+        self.total += reward
+        self.log.env_steps += 1
+        if terminated or truncated:
+            self.log.add(info['outcome'], self.total, info['steps'])
+        return observation, reward * self.reward_scale, terminated, truncated, info
+
+
+def build_peer(name, venv, seed):
+    """Build the peer with its library defaults (A2C: the paper's gamma and horizon)."""
+    if name == 'a2c':
+        from stable_baselines3 import A2C
+        return A2C('MlpPolicy', venv, n_steps=30, gamma=0.95, seed=seed, device='cpu')
+    if name == 'ppo':
+        from stable_baselines3 import PPO
+        return PPO('MlpPolicy', venv, seed=seed, device='cpu')
+    from sb3_contrib import RecurrentPPO
+    return RecurrentPPO('MlpLstmPolicy', venv, seed=seed, device='cpu')
+
+
+def score_peer(model, world, episodes, seed, deterministic) -> float:
+    """Success rate from the fixed start; a recurrent peer carries its state per episode."""
+    env = ScarabNavEnv(world)
+    goals = 0
+    for episode in range(episodes):
+        observation, _ = env.reset(seed=seed + episode)
+        state, start = None, np.ones((1,), dtype=bool)
+        while True:
+            action, state = model.predict(observation, state=state, episode_start=start,
+                                          deterministic=deterministic)
+            start = np.zeros((1,), dtype=bool)
+            observation, _, terminated, truncated, info = env.step(int(action))
+            if terminated or truncated:
+                goals += info['outcome'] == 'goal'
+                break
+    env.close()
+    return goals / episodes
+
+
+def run_peer(name, world, seed, args) -> dict:
+    """Train and score one peer for one seed."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    log = EpisodeLog()
+    venv = DummyVecEnv([lambda: Logged(ScarabNavEnv(world, random_start=True), log,
+                                       args.reward_scale)
+                        for _ in range(args.num_envs)])
+    venv.seed(seed)
+    model = build_peer(name, venv, seed)
+    started = time.monotonic()
+    model.learn(total_timesteps=args.steps)
+    wall = time.monotonic() - started
+    directory = args.out / world / name / f'seed_{seed}'
+    log.write(directory / 'episodes.csv')
+    cell = {'peer': name, 'world': world, 'seed': seed, 'env_steps': log.env_steps,
+            'episodes': len(log.rows), 'steps_per_s': log.env_steps / wall,
+            'episodes_to_90': episodes_to(log.rows),
+            'final_rolling_success': float(log.rows[-1]['rolling_success']) if log.rows else 0.0,
+            'eval_success_sampled': score_peer(model, world, args.eval_episodes, seed, False),
+            'eval_success_greedy': score_peer(model, world, args.eval_episodes, seed, True),
+            'csv': str(directory / 'episodes.csv')}
+    venv.close()
+    return cell
+
+
+def run_macn(world, seed, args) -> dict:
+    """Our ``ma_ac_ar`` preset on the same step budget, scored with ``macn_eval``."""
+    preset = default_preset(world)
+    settings = load_preset(preset) if preset is not None else TrainSettings(world=world)
+    settings = TrainSettings.from_dict({**settings.to_dict(), 'seed': seed, 'steps': args.steps,
+                                        'episodes': None, 'num_envs': args.num_envs})
+    directory = args.out / world / 'macn_ma_ac_ar' / f'seed_{seed}'
+    started = time.monotonic()
+    run = train(settings, directory, command=f'bench/peers.py {world} macn {seed}',
+                progress_bar=False)
+    wall = time.monotonic() - started
+    with (directory / 'episodes.csv').open(newline='') as handle:
+        rows = list(csv.DictReader(handle))
+    policy, _ = load_checkpoint(directory / 'last.safetensors')
+    return {'peer': 'macn_ma_ac_ar', 'world': world, 'seed': seed,
+            'env_steps': run.progress.env_steps, 'episodes': run.progress.episodes,
+            'steps_per_s': run.progress.env_steps / wall, 'episodes_to_90': episodes_to(rows),
+            'final_rolling_success': float(rows[-1]['rolling_success']),
+            'eval_success_sampled': evaluate(policy, world, args.eval_episodes,
+                                             seed=seed)['success_rate'],
+            'eval_success_greedy': evaluate(policy, world, args.eval_episodes, seed=seed,
+                                            greedy=True)['success_rate'],
+            'csv': str(directory / 'episodes.csv')}
+
+
+def table(cells, args) -> str:
+    """Markdown comparison, one row per peer (mean ± std across seeds)."""
+    lines = [f'{args.world}: {args.steps} env steps per run, {args.num_envs} envs, seeds '
+             f'{args.seeds}, rewards x {args.reward_scale}; evaluation: {args.eval_episodes} '
+             'episodes from the fixed start.', '',
+             '| peer | episodes to 90 % (runs reaching it) | final rolling success | '
+             'eval success sampled | eval success greedy | episodes in budget | env steps/s |',
+             '|---|---|---|---|---|---|---|']
+    for name in dict.fromkeys(cell['peer'] for cell in cells):
+        group = [cell for cell in cells if cell['peer'] == name]
+        reached = [cell['episodes_to_90'] for cell in group
+                   if cell['episodes_to_90'] is not None]
+        lines.append(f'| {name} | {mean_std(reached, 0)} ({len(reached)}/{len(group)}) | '
+                     f'{mean_std([c["final_rolling_success"] for c in group], 2)} | '
+                     f'{mean_std([c["eval_success_sampled"] for c in group], 2)} | '
+                     f'{mean_std([c["eval_success_greedy"] for c in group], 2)} | '
+                     f'{mean_std([c["episodes"] for c in group], 0)} | '
+                     f'{mean_std([c["steps_per_s"] for c in group], 0)} |')
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None) -> int:
+    """Train every peer for every seed, write the table and curves, print the JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--world', default='circuit',
+                        choices=['circuit', 'circuit2', 'levine_world'])
+    parser.add_argument('--peers', nargs='+', default=list(PEERS), choices=PEERS)
+    parser.add_argument('--with-macn', action='store_true',
+                        help='also train our ma_ac_ar preset on the same budget')
+    parser.add_argument('--seeds', nargs='+', type=int, default=[0])
+    parser.add_argument('--steps', type=int, default=400_000, help='env steps per run')
+    parser.add_argument('--num-envs', type=int, default=16)
+    parser.add_argument('--reward-scale', type=float, default=0.01)
+    parser.add_argument('--eval-episodes', type=int, default=50)
+    parser.add_argument('--out', type=Path, default=Path('runs/peers'))
+    args = parser.parse_args(argv)
+    try:
+        import sb3_contrib  # noqa: F401
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        print('bench/peers.py needs the peers dependencies: '
+              'pip install -r requirements-peers.txt', file=sys.stderr)
+        return 2
+    torch.set_num_threads(1)
+    cells = []
+    for seed in args.seeds:
+        if args.with_macn:
+            cells.append(run_macn(args.world, seed, args))
+            print(json.dumps(cells[-1]), file=sys.stderr)
+        for name in args.peers:
+            cells.append(run_peer(name, args.world, seed, args))
+            print(json.dumps(cells[-1]), file=sys.stderr)
+    names = list(dict.fromkeys(cell['peer'] for cell in cells))
+    plot_learning_curves([[cell['csv'] for cell in cells if cell['peer'] == name]
+                          for name in names], args.out / f'curves_{args.world}.png',
+                         f'{args.world}: {args.steps} env steps, seeds {args.seeds}',
+                         labels=names)
+    markdown = table(cells, args)
+    (args.out / 'peers.md').write_text(markdown)
+    print(markdown)
+    print(json.dumps({'world': args.world, 'steps': args.steps, 'cells': cells}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
