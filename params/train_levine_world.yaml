@@ -10,6 +10,7 @@ seed: 0
 random_start: true          # starts drawn from the world's start region
 route_start_fraction: 0.5   # share of episodes started anywhere on the route
 imitation_episodes: 1500    # DAgger warm start from sim_bridge.scripted.PathTeacher (not in the paper)
+fine_tune_learning_rate: 0.0001  # after the warm start: the paper's 1e-4
 randomization: nominal
 episode_steps: 500          # paper: 500-step episodes
 checkpoint_every: 250

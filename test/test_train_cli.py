@@ -159,14 +159,17 @@ def test_imitation_labels_the_first_episodes_with_the_teacher_then_stops(tmp_pat
     settings = replace(train.TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), episodes=8,
                        num_envs=2, imitation_episodes=2, demonstration_fraction=0.5,
                        variant='ma_ac_ar')
-    settings = replace(settings, a2c=replace(settings.a2c, imitation_weight=1.0))
+    settings = replace(settings, a2c=replace(settings.a2c, imitation_weight=1.0),
+                       fine_tune_learning_rate=1e-5)
     run = train.Run(settings, tmp_path / 'imitation', resume=False, command='test')
     teacher, batch = PathTeacher(TEACHER_PATHS['circuit']), run.env.env.batch
     assert list(run.trainer.expert(run.trainer.observations)) == [
         teacher.act(index, batch.poses[index], False, True) for index in range(2)]
+    assert run.trainer.optimizer.param_groups[0]['lr'] == settings.a2c.learning_rate
     while not run.done():
         run.step()
     assert run.trainer.expert is None
+    assert run.trainer.optimizer.param_groups[0]['lr'] == 1e-5
     run.finish()
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     events = EventAccumulator(str(tmp_path / 'imitation' / 'tensorboard'))
@@ -187,3 +190,5 @@ def test_imitation_needs_a_world_with_a_teacher_path():
         train.TrainSettings(imitation_episodes=-1)
     with pytest.raises(train.TrainError, match='demonstration_fraction'):
         train.TrainSettings(demonstration_fraction=1.5)
+    with pytest.raises(train.TrainError, match='fine_tune_learning_rate'):
+        train.TrainSettings(fine_tune_learning_rate=0.0)

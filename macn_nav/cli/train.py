@@ -102,6 +102,10 @@ class TrainSettings:
     the far side of a detour that its own early mistakes never reach. Not counted in the
     rolling success rate."""
 
+    fine_tune_learning_rate: Optional[float] = None
+    """Adam step size once the imitation episodes are over (the paper's 1e-4 is gentler on a
+    warm-started policy than a fast imitation rate); None keeps ``a2c.learning_rate``."""
+
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -132,6 +136,10 @@ class TrainSettings:
                              f'{self.imitation_episodes!r}')
         if self.imitation_episodes and self.world not in TEACHER_PATHS:
             raise TrainError(f'world {self.world} has no teacher path for imitation_episodes')
+        rate = self.fine_tune_learning_rate
+        if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
+                                 or not 0.0 < rate < math.inf):
+            raise TrainError(f'fine_tune_learning_rate must be a number > 0, got {rate!r}')
         for name in ('route_start_fraction', 'demonstration_fraction'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or \
@@ -350,10 +358,18 @@ class Run:
         self.trainer = Trainer(self.env, policy, settings.a2c, seed=session_seed,
                                optimizer=optimizer, expert=self._expert(),
                                demonstrating=lambda: self.env.demonstrating)
+        if not imitating:
+            self._fine_tune()
         self.progress.sessions += 1
         self.recent = []
         self._read_history()
         self._writer = None
+
+    def _fine_tune(self):
+        """Switch the optimizer to ``fine_tune_learning_rate`` (after the imitation episodes)."""
+        if self.settings.fine_tune_learning_rate is not None:
+            for group in self.trainer.optimizer.param_groups:
+                group['lr'] = self.settings.fine_tune_learning_rate
 
     def _expert(self):
         """Return the world's path teacher as ``(B, D) -> (B,)`` while imitation lasts."""
@@ -452,6 +468,7 @@ class Run:
                 self.progress.episodes >= self.settings.imitation_episodes:
             self.trainer.expert = None
             self.env.demonstration_fraction = 0.0
+            self._fine_tune()
         result = self.trainer.step()
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
         self.progress.updates += 1
