@@ -173,11 +173,11 @@ class PathTeacher:
 
 TEACHER_PATHS = {
     'circuit': ((0.7, 1.5), (0.7, 5.0), (5.0, 5.0)),
-    # Blocked: the same as unblocked until the bookshelf has been in view for ~20 steps (the
-    # pursuit looks 0.4 m ahead), then a right swing and a left U-turn in the north-west
-    # corner and the long way round (south, east, north).
+    # Blocked: the same as unblocked until the bookshelf shows in several beams (from y ~ 1.65:
+    # the pursuit looks 0.4 m ahead of the first bend), then a right swing, a left U-turn in
+    # the north-west corner and the long way round (south, east, north).
     'circuit2': {False: ((0.65, 0.6), (0.65, 2.5), (3.8, 2.5)),
-                 True: ((0.65, 0.6), (0.65, 1.85), (0.95, 2.15), (0.65, 2.45), (0.4, 2.1),
+                 True: ((0.65, 0.6), (0.65, 2.05), (0.95, 2.35), (0.65, 2.65), (0.4, 2.3),
                         (0.45, 0.5), (3.8, 0.5), (3.8, 2.5))},
     # Past the chair on its south side and the trash can on its north side.
     'levine_world': ((5.0, 6.9), (6.3, 6.85), (7.0, 6.65), (7.8, 6.8), (8.6, 7.1),

@@ -60,5 +60,6 @@ def test_progress_only_moves_forward_so_a_doubled_back_path_is_followed_out_and_
 def test_blocked_and_free_paths_agree_until_the_bookshelf_is_in_view():
     free, blocked = (np.asarray(TEACHER_PATHS['circuit2'][key]) for key in (False, True))
     assert np.array_equal(free[0], blocked[0])
-    # Both run straight north up the west hallway to y = 1.85; the shelf shows from ~1.45.
-    assert free[0][0] == blocked[1][0] and blocked[1][1] >= 1.45 + 0.4
+    # Both run straight north up the west hallway to y = 2.05; the shelf shows in a beam from
+    # y ~ 1.5 and in four from ~ 1.7, and the pursuit turns 0.4 m before the bend.
+    assert free[0][0] == blocked[1][0] and blocked[1][1] - 0.4 >= 1.6

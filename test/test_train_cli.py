@@ -89,7 +89,10 @@ def test_eval_json_reports_rates_that_add_up_and_repeat_with_the_seed(tiny_run, 
     assert _last_json(capsys.readouterr().out) == first
 
 
-@pytest.mark.parametrize('world', ['circuit'])
+SHIPPED_WORLDS = ['circuit', 'levine_world']
+
+
+@pytest.mark.parametrize('world', SHIPPED_WORLDS)
 def test_eval_of_the_shipped_weights_prints_json(world, capsys, tmp_path):
     picture = tmp_path / 'paths.png'
     assert evaluate.main(['--checkpoint', str(default_checkpoint(world)), '--world', world,
@@ -192,3 +195,14 @@ def test_imitation_needs_a_world_with_a_teacher_path():
         train.TrainSettings(demonstration_fraction=1.5)
     with pytest.raises(train.TrainError, match='fine_tune_learning_rate'):
         train.TrainSettings(fine_tune_learning_rate=0.0)
+
+
+@pytest.mark.parametrize('greedy', [False, True])
+@pytest.mark.parametrize('world', SHIPPED_WORLDS)
+def test_the_shipped_weights_reach_the_goal_from_the_fixed_start(world, greedy, capsys):
+    """A CI-sized slice of BENCHMARKS.md's 200-episode evaluation (>= 0.9 there)."""
+    arguments = ['--checkpoint', str(default_checkpoint(world)), '--world', world,
+                 '--episodes', '16', '--seed', '0', '--json'] + (['--greedy'] if greedy else [])
+    assert evaluate.main(arguments) == 0
+    summary = _last_json(capsys.readouterr().out)
+    assert summary['success_rate'] >= 0.9, summary
