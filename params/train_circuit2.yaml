@@ -11,6 +11,7 @@ random_start: true          # starts drawn from the world's start region
 route_start_fraction: 0.0   # share of episodes started anywhere on the route
 imitation_episodes: 3000    # DAgger warm start from sim_bridge.scripted.PathTeacher (not in the paper)
 demonstration_fraction: 0.3 # of those, driven by the teacher: the policy sees the whole detour
+fine_tune_learning_rate: 0.0001  # after the warm start: the paper's 1e-4
 randomization: nominal
 episode_steps: 500          # paper: 500-step episodes
 checkpoint_every: 250
