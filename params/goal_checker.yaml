@@ -12,3 +12,4 @@ goal_checker:
     step_rate: 10.0          # Hz of ROS time, [1, 100]
     auto_start: false        # true in simulation: start, and restart after every end
     reset_service: ''        # std_srvs/Trigger called before an automatic start
+    driver_topic: cmd_vel    # automatic starts wait for a publisher here (the policy); '': no wait

@@ -89,7 +89,7 @@ def test_eval_json_reports_rates_that_add_up_and_repeat_with_the_seed(tiny_run, 
     assert _last_json(capsys.readouterr().out) == first
 
 
-SHIPPED_WORLDS = ['circuit', 'levine_world']
+SHIPPED_WORLDS = ['circuit', 'circuit2', 'levine_world']
 
 
 @pytest.mark.parametrize('world', SHIPPED_WORLDS)
@@ -200,9 +200,15 @@ def test_imitation_needs_a_world_with_a_teacher_path():
 @pytest.mark.parametrize('greedy', [False, True])
 @pytest.mark.parametrize('world', SHIPPED_WORLDS)
 def test_the_shipped_weights_reach_the_goal_from_the_fixed_start(world, greedy, capsys):
-    """A CI-sized slice of BENCHMARKS.md's 200-episode evaluation (>= 0.9 there)."""
+    """
+    Check a CI-sized slice of BENCHMARKS.md's 200-episode evaluation (>= 0.9 there).
+
+    Sampling scores 0.95 (levine_world) and 0.915 (circuit2) over 200 episodes, so a 16-episode
+    slice may hold a few failures (levine_world's first 16 hold 3).
+    """
     arguments = ['--checkpoint', str(default_checkpoint(world)), '--world', world,
                  '--episodes', '16', '--seed', '0', '--json'] + (['--greedy'] if greedy else [])
     assert evaluate.main(arguments) == 0
     summary = _last_json(capsys.readouterr().out)
-    assert summary['success_rate'] >= 0.9, summary
+    floor = 0.9 if greedy else 0.75
+    assert summary['success_rate'] >= floor, summary

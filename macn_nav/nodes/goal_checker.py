@@ -9,8 +9,9 @@ order: collision (nearest scan reading below ``collision_range``), goal
 :class:`~macn_nav.events.EpisodeEvent` on ``macn/episode``.
 
 A new episode starts when ``~/start_episode`` (``std_srvs/Trigger``) is called, by an operator
-after placing the robot, or by itself when ``auto_start`` is set: then it first calls
-``reset_service`` (the simulator's reset) when one is named.
+after placing the robot, or by itself when ``auto_start`` is set: then it first waits for a
+publisher on ``driver_topic`` and calls ``reset_service`` (the simulator's reset) when one is
+named.
 """
 
 import math
@@ -71,6 +72,10 @@ class GoalChecker(Node):
         self.reset_service = declare_text(self, 'reset_service', '',
                                           'std_srvs/Trigger called before each automatic '
                                           'start; empty: none')
+        self.driver_topic = declare_text(self, 'driver_topic', 'cmd_vel',
+                                         'Automatic starts wait until this topic has a '
+                                         'publisher (the policy), so no episode clock runs '
+                                         'while it loads; empty: do not wait')
         self.add_on_set_parameters_callback(reject_non_finite)
 
         self.events = self.create_publisher(String, EPISODE_TOPIC, latched_qos())
@@ -152,7 +157,11 @@ class GoalChecker(Node):
         return response
 
     def begin_start(self):
-        """Reset the world (when a reset service is named), then start an episode."""
+        """Wait for the driver, reset the world (when a reset service is named), then start."""
+        if self.driver_topic and self.count_publishers(self.driver_topic) == 0:
+            self.get_logger().info(f'waiting for a publisher on {self.driver_topic}', once=True)
+            self.create_timer_once(0.5, self.begin_start)
+            return
         if self.reset_client is None:
             self.start_episode()
             return
