@@ -60,8 +60,13 @@ class LearningError(ValueError):
 class LearnerConfig:
     """Rewards, update and gate settings of the on-robot learner."""
 
-    a2c: A2CConfig = A2CConfig()
-    """The update's hyper-parameters (``T`` = 30-step returns, gamma, alpha, beta, lambdas)."""
+    a2c: A2CConfig = A2CConfig(discount=0.99, reward_scale=0.01)
+    """
+    The update's hyper-parameters (``T`` = 30-step returns, gamma, alpha, beta, lambdas).
+
+    gamma 0.99 and rewards x 0.01, as the shipped weights were trained (``params/train_*``):
+    fine-tuning their critic on another reward scale starts with large, harmful steps.
+    """
 
     step_reward: float = 1.0
     """``r_t`` of a step that ends without collision (paper: +1 for staying alive)."""

@@ -8,7 +8,8 @@ learner_node:
     goal_reward: 500.0          # added on reaching the goal (paper: 500 circuit/levine, 1000 circuit2)
     collision_reward: 0.0       # r_t of the colliding step, [-1e6, 1e6]
     rollout_steps: 30           # T: steps per update = return horizon (paper: 30), [1, 1000]
-    discount: 0.95              # gamma (paper: 0.95), [0.01, 1]
+    discount: 0.99              # gamma (paper: 0.95; the shipped weights: 0.99), [0.01, 1]
+    reward_scale: 0.01          # rewards x this in the update, as in the weights' training, [1e-6, 1e3]
     learning_rate: 0.0001       # Adam (paper: 1e-4), [1e-7, 1]
     max_grad_norm: 0.5          # global gradient-norm clip, [1e-3, 100]
     gate.episodes: 5            # K: episodes of new weights vs K of the last good ones, [1, 1000]

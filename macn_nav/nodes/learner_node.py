@@ -40,6 +40,9 @@ from std_msgs.msg import String
 import torch
 
 
+DEFAULTS = LearnerConfig()
+
+
 class LearnerNode(Node):
     """Turns the robot's episodes into weight updates for ``policy_node``."""
 
@@ -55,8 +58,14 @@ class LearnerNode(Node):
             a2c=A2CConfig(
                 rollout_steps=declare_int(self, 'rollout_steps', 30, 1, 1000,
                                           'T: steps per update and return horizon (paper: 30)'),
-                discount=declare_float(self, 'discount', 0.95, 0.01, 1.0,
-                                       'gamma of the returns (paper: 0.95)'),
+                discount=declare_float(self, 'discount', DEFAULTS.a2c.discount, 0.01, 1.0,
+                                       'gamma of the returns (paper: 0.95; the shipped '
+                                       'weights were trained with 0.99)'),
+                reward_scale=declare_float(self, 'reward_scale', DEFAULTS.a2c.reward_scale,
+                                           1e-6, 1e3,
+                                           'Factor on the rewards in the update; match the '
+                                           "weights' training (shipped: 0.01), or the critic's "
+                                           'scale is wrong and the first updates are large'),
                 learning_rate=declare_float(self, 'learning_rate', 1e-4, 1e-7, 1.0,
                                             'Adam step size (paper: 1e-4)'),
                 max_grad_norm=declare_float(self, 'max_grad_norm', 0.5, 1e-3, 100.0,
