@@ -46,26 +46,37 @@ def episodes_to(rows, threshold: float = 0.9, window: int = 100):
     return None
 
 
-def run_cell(world, variant, seed, episodes, eval_episodes, tail, out: Path,
-             imitation_episodes=None) -> dict:
-    """Train and score one (world, variant, seed); ``imitation_episodes`` overrides the preset."""
+def train_and_score(world, overrides: dict, directory: Path, command: str, eval_episodes: int,
+                    seed: int):
+    """
+    Train the world's preset with ``overrides`` into ``directory``, then score its last weights.
+
+    :returns: ``(run, rows of episodes.csv, wall seconds, sampled summary, greedy summary)``.
+    """
     preset = default_preset(world)
     settings = load_preset(preset) if preset is not None else TrainSettings(world=world)
-    overrides = {'world': world, 'variant': variant, 'seed': seed, 'episodes': episodes,
-                 'steps': None}
-    if imitation_episodes is not None:
-        overrides['imitation_episodes'] = imitation_episodes
     settings = TrainSettings.from_dict({**settings.to_dict(), **overrides})
-    directory = out / world / variant / f'seed_{seed}'
     started = time.monotonic()
-    run = train(settings, directory, command=f'bench/ablation.py {world} {variant} {seed}',
-                progress_bar=False)
+    run = train(settings, directory, command=command, progress_bar=False)
     wall = time.monotonic() - started
     with (directory / 'episodes.csv').open(newline='') as handle:
         rows = list(csv.DictReader(handle))
     policy, _ = load_checkpoint(directory / 'last.safetensors')
-    sampled = evaluate(policy, world, eval_episodes, seed=seed)
-    greedy = evaluate(policy, world, eval_episodes, seed=seed, greedy=True)
+    return (run, rows, wall, evaluate(policy, world, eval_episodes, seed=seed),
+            evaluate(policy, world, eval_episodes, seed=seed, greedy=True))
+
+
+def run_cell(world, variant, seed, episodes, eval_episodes, tail, out: Path,
+             imitation_episodes=None) -> dict:
+    """Train and score one (world, variant, seed); ``imitation_episodes`` overrides the preset."""
+    overrides = {'world': world, 'variant': variant, 'seed': seed, 'episodes': episodes,
+                 'steps': None}
+    if imitation_episodes is not None:
+        overrides['imitation_episodes'] = imitation_episodes
+    directory = out / world / variant / f'seed_{seed}'
+    run, rows, wall, sampled, greedy = train_and_score(
+        world, overrides, directory, f'bench/ablation.py {world} {variant} {seed}',
+        eval_episodes, seed)
     return {'world': world, 'variant': variant, 'seed': seed,
             'tail_reward': float(np.mean([float(row['reward']) for row in rows[-tail:]])),
             'final_rolling_success': float(rows[-1]['rolling_success']),
@@ -81,6 +92,15 @@ def mean_std(values, digits=1):
     if not values:
         return '—'
     return f'{np.mean(values):.{digits}f} ± {np.std(values):.{digits}f}'
+
+
+def success_cells(group) -> list:
+    """Format final rolling success, eval success (sampled, greedy), episodes to 90 %."""
+    reached = [cell['episodes_to_90'] for cell in group if cell['episodes_to_90'] is not None]
+    return [mean_std([cell['final_rolling_success'] for cell in group], 2),
+            mean_std([cell['eval_success_sampled'] for cell in group], 2),
+            mean_std([cell['eval_success_greedy'] for cell in group], 2),
+            f'{mean_std(reached, 0)} ({len(reached)}/{len(group)})']
 
 
 def table(cells, worlds, episodes, seeds, imitation="the presets'") -> str:
@@ -106,16 +126,18 @@ def table(cells, worlds, episodes, seeds, imitation="the presets'") -> str:
                      if cell['world'] == world and cell['variant'] == variant]
             if not group:
                 continue
-            reached = [cell['episodes_to_90'] for cell in group
-                       if cell['episodes_to_90'] is not None]
-            lines.append(
-                f'| {world} | {variant} | '
-                f'{mean_std([c["final_rolling_success"] for c in group], 2)} | '
-                f'{mean_std([c["eval_success_sampled"] for c in group], 2)} | '
-                f'{mean_std([c["eval_success_greedy"] for c in group], 2)} | '
-                f'{mean_std(reached, 0)} ({len(reached)}/{len(group)}) | '
-                f'{mean_std([c["steps_per_s"] for c in group], 0)} |')
+            lines.append('| ' + ' | '.join(
+                [world, variant, *success_cells(group),
+                 mean_std([cell['steps_per_s'] for cell in group], 0)]) + ' |')
     return '\n'.join(lines) + '\n'
+
+
+def report(path: Path, markdown: str, summary: dict) -> int:
+    """Write the markdown table to ``path``, print it, then the JSON summary line; returns 0."""
+    path.write_text(markdown)
+    print(markdown)
+    print(json.dumps(summary))
+    return 0
 
 
 def main(argv=None) -> int:
@@ -150,10 +172,8 @@ def main(argv=None) -> int:
     imitation = ("the presets'" if args.imitation_episodes is None
                  else f'{args.imitation_episodes}-episode')
     markdown = table(cells, args.worlds, args.episodes, args.seeds, imitation)
-    (args.out / 'ablation.md').write_text(markdown)
-    print(markdown)
-    print(json.dumps({'episodes': args.episodes, 'seeds': args.seeds, 'cells': cells}))
-    return 0
+    return report(args.out / 'ablation.md', markdown,
+                  {'episodes': args.episodes, 'seeds': args.seeds, 'cells': cells})
 
 
 if __name__ == '__main__':

@@ -22,12 +22,11 @@ from pathlib import Path
 import sys
 import time
 
-from ablation import episodes_to, mean_std  # noqa: I100 - bench/ sibling module
+# bench/ sibling module (the bench scripts run as files, so bench/ is on the path)
+from ablation import episodes_to, mean_std, report, success_cells  # noqa: I100
+from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
-from macn_nav.checkpoint import load_checkpoint
-from macn_nav.cli.evaluate import evaluate
-from macn_nav.cli.train import default_preset, load_preset, plot_learning_curves, train, \
-    TrainSettings
+from macn_nav.cli.train import plot_learning_curves
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
 import torch
@@ -138,27 +137,16 @@ def run_peer(name, world, seed, args) -> dict:
 
 def run_macn(world, seed, args) -> dict:
     """Our ``ma_ac_ar`` preset on the same step budget, scored with ``macn_eval``."""
-    preset = default_preset(world)
-    settings = load_preset(preset) if preset is not None else TrainSettings(world=world)
-    settings = TrainSettings.from_dict({**settings.to_dict(), 'seed': seed, 'steps': args.steps,
-                                        'episodes': None, 'num_envs': args.num_envs})
     directory = args.out / world / 'macn_ma_ac_ar' / f'seed_{seed}'
-    started = time.monotonic()
-    run = train(settings, directory, command=f'bench/peers.py {world} macn {seed}',
-                progress_bar=False)
-    wall = time.monotonic() - started
-    with (directory / 'episodes.csv').open(newline='') as handle:
-        rows = list(csv.DictReader(handle))
-    policy, _ = load_checkpoint(directory / 'last.safetensors')
+    run, rows, wall, sampled, greedy = train_and_score(
+        world, {'seed': seed, 'steps': args.steps, 'episodes': None, 'num_envs': args.num_envs},
+        directory, f'bench/peers.py {world} macn {seed}', args.eval_episodes, seed)
     return {'peer': 'macn_ma_ac_ar', 'world': world, 'seed': seed,
             'env_steps': run.progress.env_steps, 'episodes': run.progress.episodes,
             'steps_per_s': run.progress.env_steps / wall, 'episodes_to_90': episodes_to(rows),
             'final_rolling_success': float(rows[-1]['rolling_success']),
-            'eval_success_sampled': evaluate(policy, world, args.eval_episodes,
-                                             seed=seed)['success_rate'],
-            'eval_success_greedy': evaluate(policy, world, args.eval_episodes, seed=seed,
-                                            greedy=True)['success_rate'],
-            'csv': str(directory / 'episodes.csv')}
+            'eval_success_sampled': sampled['success_rate'],
+            'eval_success_greedy': greedy['success_rate'], 'csv': str(directory / 'episodes.csv')}
 
 
 def table(cells, args) -> str:
@@ -166,19 +154,14 @@ def table(cells, args) -> str:
     lines = [f'{args.world}: {args.steps} env steps per run, {args.num_envs} envs, seeds '
              f'{args.seeds}, rewards x {args.reward_scale}; evaluation: {args.eval_episodes} '
              'episodes from the fixed start.', '',
-             '| peer | episodes to 90 % (runs reaching it) | final rolling success | '
-             'eval success sampled | eval success greedy | episodes in budget | env steps/s |',
+             '| peer | final rolling success | eval success sampled | eval success greedy | '
+             'episodes to 90 % (runs reaching it) | episodes in budget | env steps/s |',
              '|---|---|---|---|---|---|---|']
     for name in dict.fromkeys(cell['peer'] for cell in cells):
         group = [cell for cell in cells if cell['peer'] == name]
-        reached = [cell['episodes_to_90'] for cell in group
-                   if cell['episodes_to_90'] is not None]
-        lines.append(f'| {name} | {mean_std(reached, 0)} ({len(reached)}/{len(group)}) | '
-                     f'{mean_std([c["final_rolling_success"] for c in group], 2)} | '
-                     f'{mean_std([c["eval_success_sampled"] for c in group], 2)} | '
-                     f'{mean_std([c["eval_success_greedy"] for c in group], 2)} | '
-                     f'{mean_std([c["episodes"] for c in group], 0)} | '
-                     f'{mean_std([c["steps_per_s"] for c in group], 0)} |')
+        lines.append('| ' + ' | '.join(
+            [name, *success_cells(group), mean_std([cell['episodes'] for cell in group], 0),
+             mean_std([cell['steps_per_s'] for cell in group], 0)]) + ' |')
     return '\n'.join(lines) + '\n'
 
 
@@ -219,10 +202,8 @@ def main(argv=None) -> int:
                          f'{args.world}: {args.steps} env steps, seeds {args.seeds}',
                          labels=names)
     markdown = table(cells, args)
-    (args.out / 'peers.md').write_text(markdown)
-    print(markdown)
-    print(json.dumps({'world': args.world, 'steps': args.steps, 'cells': cells}))
-    return 0
+    return report(args.out / 'peers.md', markdown,
+                  {'world': args.world, 'steps': args.steps, 'cells': cells})
 
 
 if __name__ == '__main__':
