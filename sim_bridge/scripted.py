@@ -50,8 +50,7 @@ class WallFollower:
         if ahead < self.front_limit and beside < 2.0 * self.target:
             # Blocked ahead with the wall beside us: an inside corner, turn away from the wall.
             rate = -self.side * max(abs(rate), 1.0)
-        rates = np.asarray(self.action_set.angular_rates)
-        return int(np.argmin(np.abs(rates - np.clip(rate, rates.min(), rates.max()))))
+        return self.action_set.nearest(self.action_set.forward_speed, rate)
 
 
 class Demo(NamedTuple):
@@ -102,6 +101,45 @@ def _wrap(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+class _Path:
+    """A polyline with its segment lengths and the arc length at which each segment starts."""
+
+    def __init__(self, points):
+        self.points = np.asarray(points, dtype=np.float64)
+        self.lengths = [float(np.hypot(*(end - begin)))
+                        for begin, end in zip(self.points[:-1], self.points[1:])]
+        self.starts, start = [], 0.0
+        for length in self.lengths:
+            self.starts.append(start)
+            start += length
+
+    def segments(self):
+        """``(begin, end, start, length)`` of every segment, in order."""
+        return zip(self.points[:-1], self.points[1:], self.starts, self.lengths)
+
+    def project(self, position, low, high):
+        """Arc length in ``[low, high]`` of the path point nearest to ``position``."""
+        best, best_distance = low, math.inf
+        for begin, end, start, length in self.segments():
+            segment = end - begin
+            along = start + np.clip(np.dot(position - begin, segment) / length ** 2, 0.0, 1.0) \
+                * length
+            along = min(max(along, low), high)
+            if start - 1e-9 <= along <= start + length + 1e-9:
+                point = begin + (along - start) / length * segment
+                distance = float(np.hypot(*(position - point)))
+                if distance < best_distance:
+                    best, best_distance = along, distance
+        return best
+
+    def point_at(self, along):
+        """Return the point ``along`` metres from the path start (the last point beyond it)."""
+        for begin, end, start, length in self.segments():
+            if along <= start + length:
+                return begin + max(along - start, 0.0) / length * (end - begin)
+        return self.points[-1]
+
+
 class PathTeacher:
     """
     Pure pursuit along a hand-made path from the *true* pose: a privileged teacher.
@@ -119,56 +157,26 @@ class PathTeacher:
         """``paths``: ``{blocker present (bool): ((x, y), ...)}``, or one path for both."""
         if not isinstance(paths, dict):
             paths = {False: paths, True: paths}
-        self.paths = {key: np.asarray(points, dtype=np.float64) for key, points in paths.items()}
+        self.paths = {key: _Path(points) for key, points in paths.items()}
         self.lookahead, self.action_set = lookahead, action_set
-        self.rates = np.asarray(action_set.angular_rates)
         self.progress = {}
-
-    @staticmethod
-    def _project(points, position, low, high):
-        """Arc length in ``[low, high]`` of the path point nearest to ``position``."""
-        best, best_distance, start = low, math.inf, 0.0
-        for begin, end in zip(points[:-1], points[1:]):
-            segment = end - begin
-            length = float(np.hypot(*segment))
-            along = start + np.clip(np.dot(position - begin, segment) / length ** 2, 0.0, 1.0) \
-                * length
-            along = min(max(along, low), high)
-            if start - 1e-9 <= along <= start + length + 1e-9:
-                point = begin + (along - start) / length * segment
-                distance = float(np.hypot(*(position - point)))
-                if distance < best_distance:
-                    best, best_distance = along, distance
-            start += length
-        return best
-
-    @staticmethod
-    def _point_at(points, along):
-        start = 0.0
-        for begin, end in zip(points[:-1], points[1:]):
-            length = float(np.hypot(*(end - begin)))
-            if along <= start + length:
-                return begin + max(along - start, 0.0) / length * (end - begin)
-            start += length
-        return points[-1]
 
     def act(self, robot: int, pose, blocker: bool, new_episode: bool) -> int:
         """Choose the action index for robot ``robot`` at ``pose`` (x, y, yaw)."""
-        points = self.paths[bool(blocker)]
+        path = self.paths[bool(blocker)]
         position = np.asarray(pose[:2], dtype=np.float64)
         if new_episode or robot not in self.progress:
-            self.progress[robot] = self._project(points, position, 0.0, math.inf)
+            self.progress[robot] = path.project(position, 0.0, math.inf)
         along = self.progress[robot]
-        along = max(along, self._project(points, position, along - 0.3, along + 0.8))
+        along = max(along, path.project(position, along - 0.3, along + 0.8))
         self.progress[robot] = along
-        target = self._point_at(points, along + self.lookahead)
+        target = path.point_at(along + self.lookahead)
         bearing = _wrap(math.atan2(target[1] - position[1], target[0] - position[0]) - pose[2])
         if abs(bearing) >= math.pi / 2:
-            rate = math.copysign(self.rates.max(), bearing)
+            rate = math.copysign(max(self.action_set.angular_rates), bearing)
         else:
             rate = self.action_set.forward_speed * 2.0 * math.sin(bearing) / self.lookahead
-        return int(np.argmin(np.abs(self.rates - np.clip(rate, self.rates.min(),
-                                                         self.rates.max()))))
+        return self.action_set.nearest(self.action_set.forward_speed, rate)
 
 
 TEACHER_PATHS = {
