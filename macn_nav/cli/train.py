@@ -349,16 +349,15 @@ class Run:
             if not world.route:
                 raise TrainError(f'world {world.name} has no route for route starts')
             route = RouteStarts(world.route, goal_margin=getattr(world.goal, 'radius', 0.5) + 0.3)
-        imitating = self.progress.episodes < settings.imitation_episodes
         self.env = TrainingEnv(simulator, route, settings.route_start_fraction,
-                               settings.demonstration_fraction if imitating else 0.0)
+                               settings.demonstration_fraction if self.imitating else 0.0)
         # A resumed session reseeds the envs past the episodes already played, so it does not
         # replay the first session's starts.
         session_seed = settings.seed + 10_000 * self.progress.sessions
         self.trainer = Trainer(self.env, policy, settings.a2c, seed=session_seed,
                                optimizer=optimizer, expert=self._expert(),
                                demonstrating=lambda: self.env.demonstrating)
-        if not imitating:
+        if not self.imitating:
             self._fine_tune()
         self.progress.sessions += 1
         self.recent = []
@@ -371,9 +370,14 @@ class Run:
             for group in self.trainer.optimizer.param_groups:
                 group['lr'] = self.settings.fine_tune_learning_rate
 
+    @property
+    def imitating(self) -> bool:
+        """Whether the run is still in its imitation episodes."""
+        return self.progress.episodes < self.settings.imitation_episodes
+
     def _expert(self):
         """Return the world's path teacher as ``(B, D) -> (B,)`` while imitation lasts."""
-        if self.progress.episodes >= self.settings.imitation_episodes:
+        if not self.imitating:
             return None
         teacher = PathTeacher(TEACHER_PATHS[self.settings.world], action_set=self.action_set)
         batch = self.env.env.batch
@@ -464,8 +468,7 @@ class Run:
     def step(self):
         """One rollout + update; logs the episodes it finished; returns how many."""
         started = time.monotonic()
-        if self.trainer.expert is not None and \
-                self.progress.episodes >= self.settings.imitation_episodes:
+        if self.trainer.expert is not None and not self.imitating:
             self.trainer.expert = None
             self.env.demonstration_fraction = 0.0
             self._fine_tune()
