@@ -54,36 +54,39 @@ class LearnerNode(Node):
         output_dir = declare_text(self, 'output_dir', 'runs/finetune',
                                   'Directory of the learner state, published checkpoints, '
                                   'best.safetensors and episodes.jsonl; resumed when present')
+        update = DEFAULTS.a2c
         config = LearnerConfig(
             a2c=A2CConfig(
-                rollout_steps=declare_int(self, 'rollout_steps', 30, 1, 1000,
+                rollout_steps=declare_int(self, 'rollout_steps', update.rollout_steps, 1, 1000,
                                           'T: steps per update and return horizon (paper: 30)'),
-                discount=declare_float(self, 'discount', DEFAULTS.a2c.discount, 0.01, 1.0,
+                discount=declare_float(self, 'discount', update.discount, 0.01, 1.0,
                                        'gamma of the returns (paper: 0.95; the shipped '
                                        'weights were trained with 0.99)'),
-                reward_scale=declare_float(self, 'reward_scale', DEFAULTS.a2c.reward_scale,
+                reward_scale=declare_float(self, 'reward_scale', update.reward_scale,
                                            1e-6, 1e3,
                                            'Factor on the rewards in the update; match the '
                                            "weights' training (shipped: 0.01), or the critic's "
                                            'scale is wrong and the first updates are large'),
-                learning_rate=declare_float(self, 'learning_rate', 1e-4, 1e-7, 1.0,
-                                            'Adam step size (paper: 1e-4)'),
-                max_grad_norm=declare_float(self, 'max_grad_norm', 0.5, 1e-3, 100.0,
-                                            'Global gradient-norm clip')),
-            step_reward=declare_float(self, 'step_reward', 1.0, -1e4, 1e4,
+                learning_rate=declare_float(self, 'learning_rate', update.learning_rate,
+                                            1e-7, 1.0, 'Adam step size (paper: 1e-4)'),
+                max_grad_norm=declare_float(self, 'max_grad_norm', update.max_grad_norm,
+                                            1e-3, 100.0, 'Global gradient-norm clip')),
+            step_reward=declare_float(self, 'step_reward', DEFAULTS.step_reward, -1e4, 1e4,
                                       'Reward of a step that ends alive (paper: +1)'),
-            goal_reward=declare_float(self, 'goal_reward', 500.0, -1e6, 1e6,
+            goal_reward=declare_float(self, 'goal_reward', DEFAULTS.goal_reward, -1e6, 1e6,
                                       'Reward added on reaching the goal (paper: 500 circuit, '
                                       '1000 circuit2)'),
-            collision_reward=declare_float(self, 'collision_reward', 0.0, -1e6, 1e6,
-                                           'Reward of the colliding step'),
-            gate_episodes=declare_int(self, 'gate.episodes', 5, 1, 1000,
+            collision_reward=declare_float(self, 'collision_reward', DEFAULTS.collision_reward,
+                                           -1e6, 1e6, 'Reward of the colliding step'),
+            gate_episodes=declare_int(self, 'gate.episodes', DEFAULTS.gate_episodes, 1, 1000,
                                       'K: episodes of new weights compared with K of the last '
                                       'good ones'),
-            gate_return_margin=declare_float(self, 'gate.return_margin', 0.2, 0.0, 100.0,
+            gate_return_margin=declare_float(self, 'gate.return_margin',
+                                             DEFAULTS.gate_return_margin, 0.0, 100.0,
                                              'Roll back when the mean return drops by more '
                                              'than this fraction'),
-            gate_success_margin=declare_float(self, 'gate.success_margin', 0.2, 0.0, 1.0,
+            gate_success_margin=declare_float(self, 'gate.success_margin',
+                                              DEFAULTS.gate_success_margin, 0.0, 1.0,
                                               'Roll back when the success rate drops by more '
                                               'than this'))
         self.end_grace = declare_float(self, 'end_grace', 0.5, 0.0, 10.0,
