@@ -4,9 +4,9 @@ The policy at batch 1 on a robot: recurrent state, episode starts, weight hot-sw
 :class:`Controller` is what ``policy_node`` calls every control period with the newest scan's
 model input. It owns the recurrent state of the current episode, resets it at an episode start
 (paper §IV: the memory holds one episode), and swaps in new weights either at the next episode
-start (the default: an episode is never driven by two policies) or at once. Weights whose action
-count or scan spec differ from the running ones are refused, since the node's parameters were
-validated against those.
+start (the default: an episode is never driven by two policies) or at once (after the decision in
+progress, with a fresh memory). Weights whose action count or scan spec differ from the running
+ones are refused, since the node's parameters were validated against those.
 """
 
 import hashlib
@@ -87,7 +87,13 @@ class Step(NamedTuple):
 
 
 class Controller:
-    """Drives one robot with a recurrent policy; thread-safe offers of new weights."""
+    """
+    Drives one robot with a recurrent policy; thread-safe offers of new weights.
+
+    One lock covers a whole decision and every swap, so a decision is computed, and named, by
+    one set of weights with its own memory: a swap from another thread (policy_node's loader)
+    waits for the decision in progress and resets the memory for the next one.
+    """
 
     def __init__(self, weights: Weights, greedy: bool = False, seed: int = 0):
         self.weights = weights
@@ -100,33 +106,34 @@ class Controller:
 
     def check_compatible(self, weights: Weights):
         """Raise :class:`WeightsError` unless ``weights`` can replace the running ones."""
-        if len(weights.action_set) != len(self.weights.action_set):
+        running = self.weights
+        if len(weights.action_set) != len(running.action_set):
             raise WeightsError(f'{weights.path} has {len(weights.action_set)} actions, the '
-                               f'running weights {len(self.weights.action_set)}')
-        if weights.spec != self.weights.spec:
+                               f'running weights {len(running.action_set)}')
+        if weights.spec != running.spec:
             raise WeightsError(f'{weights.path} expects scan spec {weights.spec}, the running '
-                               f'weights {self.weights.spec}')
+                               f'weights {running.spec}')
 
     def offer(self, weights: Weights, now: bool = False):
         """Queue ``weights`` for the next episode start, or swap at once with ``now``."""
         self.check_compatible(weights)
         with self._lock:
             self.pending = weights
-        if now:
-            self._swap_pending()
+            if now:
+                self._swap_pending()
 
     def _swap_pending(self):
-        with self._lock:
-            weights, self.pending = self.pending, None
-        if weights is not None:
-            self.weights = weights
-            self.state = weights.policy.initial_state(1)
+        # Callers hold self._lock.
+        if self.pending is not None:
+            self.weights, self.pending = self.pending, None
+            self.state = self.weights.policy.initial_state(1)
             self.reset_next = True
 
     def begin_episode(self):
         """Reset the memory at the next decision; swap in queued weights first."""
-        self._swap_pending()
-        self.reset_next = True
+        with self._lock:
+            self._swap_pending()
+            self.reset_next = True
 
     def decide(self, model_input: np.ndarray) -> Optional[Step]:
         """
@@ -135,16 +142,17 @@ class Controller:
         A non-finite output also resets the recurrent state, so one bad step cannot poison the
         rest of the episode.
         """
-        episode_start = self.reset_next
-        result = self.weights.policy.act(model_input, self.state, episode_start=episode_start,
-                                         greedy=self.greedy, generator=self.generator)
-        self.reset_next = False
-        probabilities = result.probabilities[0]
-        value = float(result.values[0])
-        if not (np.all(np.isfinite(probabilities)) and math.isfinite(value)):
-            self.state = self.weights.policy.initial_state(1)
-            self.reset_next = True
-            return None
-        self.state = result.state
+        with self._lock:
+            weights, episode_start = self.weights, self.reset_next
+            result = weights.policy.act(model_input, self.state, episode_start=episode_start,
+                                        greedy=self.greedy, generator=self.generator)
+            self.reset_next = False
+            probabilities = result.probabilities[0]
+            value = float(result.values[0])
+            if not (np.all(np.isfinite(probabilities)) and math.isfinite(value)):
+                self.state = weights.policy.initial_state(1)
+                self.reset_next = True
+                return None
+            self.state = result.state
         return Step(int(result.actions[0]), tuple(float(p) for p in probabilities), value,
-                    episode_start, self.weights.version)
+                    episode_start, weights.version)
