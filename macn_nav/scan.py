@@ -18,12 +18,15 @@ Reading classes (REP 117), per source beam:
 
 A bin with no source beam inside it takes the nearest source beam when that beam is within half a
 source increment of the bin (sparse scanners); bins outside the sensor's field of view are
-"no return". Unusable scans raise :class:`ScanError`; nothing else ever escapes.
+"no return". Unusable scans raise :class:`ScanError`; nothing else ever escapes. A scan is
+unusable when its geometry is, and also when it is too blind to trust (:class:`ScanHealth`): no
+reading inside the model's field of view, or more than ``max_invalid_share`` of those readings
+invalid, since the "no return" they become would show a dead lidar as open space.
 """
 
 from dataclasses import asdict, dataclass
 import math
-from typing import NamedTuple
+from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -35,6 +38,18 @@ TOO_CLOSE = 0.0
 
 MIN_SOURCE_BEAMS = 10
 MAX_SOURCE_BEAMS = 4000
+
+MAX_INVALID_SHARE = 0.5
+"""
+Default largest share of invalid readings (NaN, negative) inside the model's field of view.
+
+Measured on the real logs in ``../shared/data/real_scans``: the SICK logs (Intel lab, 910 scans;
+MIT CSAIL, 686 scans) have no invalid reading, and neither has the Hokuyo URG-04LX bag (CCNY, 360
+scans), but its driver passes errors through as 0 or error codes below ``range_min``: 5.4 % of the
+readings on average, 13.7 % in its worst scan. A driver that reported those as NaN would show at
+most 13.7 % invalid; 0.5 accepts that with a factor 3.6 to spare and refuses a lidar blind in half
+its view or more (all NaN: a lost window, a dead or disconnected sensor).
+"""
 
 
 class ScanError(ValueError):
@@ -162,30 +177,61 @@ def classify_readings(ranges, range_min, range_max) -> ReadingClasses:
             invalid=np.isnan(values) | (finite & (values < 0.0)))
 
 
-def _normalise_readings(values, range_min, range_max, spec):
+class ScanHealth(NamedTuple):
+    """How much of the model's field of view one scan really measured."""
+
+    readings: int
+    """Source readings whose direction falls inside the model's field of view."""
+
+    invalid: int
+    """Of those, the invalid ones (``NaN`` or negative)."""
+
+    too_close: int
+    """Of those, the too close ones (Hokuyo drivers also report their errors as 0, "too close")."""
+
+    coverage: float
+    """Share of the model's bins that a source reading falls into or lends its value to."""
+
+    @property
+    def invalid_share(self) -> float:
+        """Share of :attr:`readings` that are invalid; 1.0 when there is no reading."""
+        return self.invalid / self.readings if self.readings else 1.0
+
+    @property
+    def too_close_share(self) -> float:
+        """Share of :attr:`readings` that are too close; 0.0 when there is no reading."""
+        return self.too_close / self.readings if self.readings else 0.0
+
+    def refusal(self, max_invalid_share: float = MAX_INVALID_SHARE) -> Optional[str]:
+        """Why the scan is too blind to drive on, or None when it can be trusted."""
+        if not self.readings:
+            return "no reading falls inside the model's field of view"
+        if self.invalid == self.readings or self.invalid_share > max_invalid_share:
+            return (f'too many invalid readings: {self.invalid} of the {self.readings} inside the '
+                    f"model's field of view ({self.invalid_share:.1%}) are NaN or negative, "
+                    f'more than max_invalid_share {max_invalid_share:g}; is the lidar blind?')
+        return None
+
+
+def _normalise_readings(values, classes: ReadingClasses, spec):
     """Map each source reading to its normalised value, ``NaN`` for invalid ones."""
     normalised = np.full(values.shape, np.nan)
-    classes = classify_readings(values, range_min, range_max)
     normalised[classes.valid] = np.clip(values[classes.valid] / spec.range_max, 0.0, 1.0)
     normalised[classes.no_return] = NO_RETURN
     normalised[classes.too_close] = TOO_CLOSE
     return normalised
 
 
-def scan_to_input(ranges, angle_min, angle_increment, range_min, range_max,
-                  spec: ScanSpec = ScanSpec(), angle_max=None) -> np.ndarray:
+def adapt_scan(ranges, angle_min, angle_increment, range_min, range_max,
+               spec: ScanSpec = ScanSpec(), angle_max=None) -> Tuple[np.ndarray, ScanHealth]:
     """
-    Resample one scan onto ``spec``'s bins and normalise it.
+    Resample one scan onto ``spec``'s bins and measure its health, without judging it.
 
-    :param ranges: the scan's ``ranges`` (any sequence of numbers, 10 to 4000 of them).
-    :param angle_min: angle of ``ranges[0]`` in radians.
-    :param angle_increment: angle between consecutive beams (negative for clockwise scanners).
-    :param range_min: the message's ``range_min`` in metres.
-    :param range_max: the message's ``range_max`` in metres.
-    :param spec: what the model expects.
-    :param angle_max: the message's ``angle_max``; when given it must agree with the beam count.
-    :returns: float32 array, shape ``(spec.beams,)``, every value finite and in ``[0, 1]``.
-    :raises ScanError: for an unusable scan, with a message that says what is wrong.
+    Same arguments as :func:`scan_to_input`, which refuses what :meth:`ScanHealth.refusal`
+    names; this form is for tools that report on a scan whatever its health (``scan_doctor``).
+
+    :returns: the model input (as :func:`scan_to_input`) and the scan's :class:`ScanHealth`.
+    :raises ScanError: for a scan whose geometry is unusable.
     """
     values = _ranges_array(ranges)
     angle_min = _finite_number('angle_min', angle_min)
@@ -196,7 +242,8 @@ def scan_to_input(ranges, angle_min, angle_increment, range_min, range_max,
         angle_max = _finite_number('angle_max', angle_max)
     _check_geometry(values.size, angle_min, angle_max, angle_increment, range_min, range_max)
 
-    readings = _normalise_readings(values, range_min, range_max, spec)
+    classes = classify_readings(values, range_min, range_max)
+    readings = _normalise_readings(values, classes, spec)
     source_angles = angle_min + angle_increment * np.arange(values.size)
     # Wrap into [-pi, pi) so that scanners reporting 0..2*pi still line up with the spec.
     source_angles = np.mod(source_angles + math.pi, 2.0 * math.pi) - math.pi
@@ -205,14 +252,14 @@ def scan_to_input(ranges, angle_min, angle_increment, range_min, range_max,
     inside = (bins >= 0) & (bins < spec.beams)
     # Nearest usable reading per bin: min over valid readings; NaN (invalid) readings skipped.
     nearest = np.full(spec.beams, np.inf)
-    usable = inside & ~np.isnan(readings)
+    usable = inside & ~classes.invalid
     np.minimum.at(nearest, bins[usable], readings[usable])
-    seen = np.zeros(spec.beams, dtype=bool)
-    seen[bins[inside]] = True
+    covered = np.zeros(spec.beams, dtype=bool)
+    covered[bins[inside]] = True
 
     output = np.where(np.isfinite(nearest), nearest, NO_RETURN)
     # Bins no source beam fell into: borrow the nearest beam if it is close enough in angle.
-    empty = np.flatnonzero(~seen)
+    empty = np.flatnonzero(~covered)
     if empty.size:
         centres = spec.angles()[empty]
         gap = np.abs(np.angle(np.exp(1j * (centres[:, None] - source_angles[None, :]))))
@@ -221,7 +268,42 @@ def scan_to_input(ranges, angle_min, angle_increment, range_min, range_max,
         borrowed = readings[closest]
         fill = close_enough & ~np.isnan(borrowed)
         output[empty[fill]] = borrowed[fill]
-    return output.astype(np.float32)
+        covered[empty[close_enough]] = True
+    health = ScanHealth(
+        readings=int(np.count_nonzero(inside)),
+        invalid=int(np.count_nonzero(inside & classes.invalid)),
+        too_close=int(np.count_nonzero(inside & classes.too_close)),
+        coverage=float(np.mean(covered)))
+    return output.astype(np.float32), health
+
+
+def scan_to_input(ranges, angle_min, angle_increment, range_min, range_max,
+                  spec: ScanSpec = ScanSpec(), angle_max=None,
+                  max_invalid_share: float = MAX_INVALID_SHARE) -> np.ndarray:
+    """
+    Resample one scan onto ``spec``'s bins and normalise it.
+
+    :param ranges: the scan's ``ranges`` (any sequence of numbers, 10 to 4000 of them).
+    :param angle_min: angle of ``ranges[0]`` in radians.
+    :param angle_increment: angle between consecutive beams (negative for clockwise scanners).
+    :param range_min: the message's ``range_min`` in metres.
+    :param range_max: the message's ``range_max`` in metres.
+    :param spec: what the model expects.
+    :param angle_max: the message's ``angle_max``; when given it must agree with the beam count.
+    :param max_invalid_share: largest share in ``[0, 1]`` of the readings inside the model's field
+        of view that may be invalid (see :data:`MAX_INVALID_SHARE`); a scan with no valid, no
+        return or too close reading there is refused whatever the share.
+    :returns: float32 array, shape ``(spec.beams,)``, every value finite and in ``[0, 1]``.
+    :raises ScanError: for an unusable scan, with a message that says what is wrong.
+    """
+    if not 0.0 <= max_invalid_share <= 1.0:
+        raise ScanError(f'max_invalid_share must be in [0, 1], got {max_invalid_share!r}')
+    model_input, health = adapt_scan(ranges, angle_min, angle_increment, range_min, range_max,
+                                     spec, angle_max)
+    refusal = health.refusal(max_invalid_share)
+    if refusal is not None:
+        raise ScanError(refusal)
+    return model_input
 
 
 def laserscan_fields(msg) -> dict:
