@@ -209,7 +209,7 @@ class ScanHealth(NamedTuple):
         if self.invalid == self.readings or self.invalid_share > max_invalid_share:
             return (f'too many invalid readings: {self.invalid} of the {self.readings} inside the '
                     f"model's field of view ({self.invalid_share:.1%}) are NaN or negative, "
-                    f'more than max_invalid_share {max_invalid_share:g}; is the lidar blind?')
+                    f'more than max_invalid_share {max_invalid_share:g} allows')
         return None
 
 

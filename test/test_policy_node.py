@@ -5,10 +5,12 @@ import signal
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from macn_nav.events import Decision, DECISION_TOPIC, WEIGHTS_TOPIC, WeightsUpdate
 from macn_nav.nodes.topics import latched_qos
 from macn_nav.scan import ScanSpec
+import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -17,6 +19,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 
 from checkpoints import write_checkpoint  # noqa: I100 - test helper module
+from test_scan_real_logs import hokuyo_scans
 
 SPEC = ScanSpec()
 
@@ -43,28 +46,37 @@ def make_scan(count=SPEC.beams, increment=SPEC.increment, angle_min=SPEC.angle_m
 
 
 class Probe:
-    """Publishes scans, records every cmd_vel and decision with its arrival time."""
+    """Publishes scans, records every cmd_vel and decision with its arrival time, and health."""
 
     def __init__(self, ros_node):
         self.ros = ros_node
         self.scans = ros_node.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
-        self.commands, self.decisions = [], []
+        self.commands, self.decisions, self.health = [], [], []
         ros_node.node.create_subscription(
             Twist, 'cmd_vel', lambda m: self.commands.append((time.monotonic(), m)), 10)
         ros_node.node.create_subscription(
             String, DECISION_TOPIC,
             lambda m: self.decisions.append(Decision.from_json(m.data)), 10)
+        ros_node.node.create_subscription(
+            DiagnosticArray, '/diagnostics', lambda m: self.health.extend(m.status), 10)
 
     def stream(self, seconds, rate=10.0, scan_factory=make_scan):
         """Publish scans at ``rate`` for ``seconds`` while spinning."""
-        deadline = time.monotonic() + seconds
+        self.stream_until(lambda: False, seconds, rate, scan_factory)
+
+    def stream_until(self, predicate, timeout, rate=10.0, scan_factory=make_scan) -> bool:
+        """Publish scans at ``rate`` while spinning, until ``predicate()`` or ``timeout`` s."""
+        deadline = time.monotonic() + timeout
         next_scan = time.monotonic()
         while time.monotonic() < deadline:
+            if predicate():
+                return True
             if time.monotonic() >= next_scan:
                 self.scans.publish(scan_factory())
                 next_scan += 1.0 / rate
             self.ros.executor.spin_once(timeout_sec=max(0.0, min(0.005, next_scan -
                                                                  time.monotonic())))
+        return bool(predicate())
 
     def wait_driving(self, timeout=30.0):
         start = len(self.decisions)
@@ -219,3 +231,83 @@ def test_good_checkpoint_is_swapped_in(policy, ros_node, tmp_path):
     probe.stream(1.0)
     assert probe.decisions[-1].weights_version == 'test-v2'
     assert probe.decisions[-1].scan_stamp != probe.decisions[0].scan_stamp
+
+
+def stop_for_blind_scans(probe, ranges, geometry=None):
+    """
+    Stream scans of ``ranges`` until /diagnostics names why; assert the robot stops and stays.
+
+    Returns the status that named the reason. Commands arrive in order on one reliable topic, so
+    from the first zero Twist of this phase on, every command must be zero.
+    """
+    stamps = set()
+
+    def blind_scan():
+        scan = make_scan(ranges=ranges, **(geometry or {}))
+        stamps.add((scan.header.stamp.sec, scan.header.stamp.nanosec))
+        return scan
+
+    def reason_reported():
+        return any('too many invalid readings' in status.message for status in probe.health)
+
+    first = len(probe.commands)
+    probe.health.clear()
+    assert probe.stream_until(reason_reported, 20.0, scan_factory=blind_scan), (
+        f'/diagnostics never named the reason: {[s.message for s in probe.health]}')
+
+    def zero(twist):
+        return (twist.linear.x, twist.angular.z) == (0.0, 0.0)
+
+    def stopped_for_ten_periods():
+        phase = [twist for _, twist in probe.commands[first:]]
+        stop = next((index for index, twist in enumerate(phase) if zero(twist)), None)
+        return stop is not None and len(phase) - stop >= 10
+    assert probe.stream_until(stopped_for_ten_periods, 20.0, scan_factory=blind_scan)
+    phase = [twist for _, twist in probe.commands[first:]]
+    after_stop = phase[next(index for index, twist in enumerate(phase) if zero(twist)):]
+    assert all(zero(twist) for twist in after_stop), 'the robot moved again on blind scans'
+    assert not stamps & {decision.scan_stamp for decision in probe.decisions}, (
+        'the policy decided on a blind scan')
+    status = next(s for s in probe.health if 'too many invalid readings' in s.message)
+    assert status.level == DiagnosticStatus.ERROR
+    assert status.message.startswith('watchdog: no valid scan; the last was refused: too many '
+                                     'invalid readings')
+    assert {value.key: value.value for value in status.values}['scan_refused'] in status.message
+    return status
+
+
+def test_a_blind_lidar_stops_the_robot_and_diagnostics_say_why(policy, ros_node):
+    probe = Probe(ros_node)
+    spread = np.arange(SPEC.beams) % 10 != 0  # 90 of the 100 readings, all over the view
+    for name, ranges, reported in (
+            ('all NaN', [math.nan] * SPEC.beams, '100 of the 100'),
+            ('all negative', [-1.0] * SPEC.beams, '100 of the 100'),
+            ('90 % NaN', np.where(spread, math.nan, 2.0), '90 of the 100')):
+        probe.wait_driving()
+        status = stop_for_blind_scans(probe, ranges)
+        assert f'{reported} inside the model' in status.message, name
+    policy.wait_for_line(r'dropped unusable scan: too many invalid readings', timeout=5.0)
+    policy.wait_for_line(r'stopping \(the last was refused: too many invalid', timeout=5.0)
+    probe.wait_driving()  # a lidar that recovers drives again
+
+
+def test_real_hokuyo_scans_drive_until_the_lidar_goes_blind(policy, ros_node, shared_dir):
+    probe = Probe(ros_node)
+    real = hokuyo_scans(shared_dir)
+    geometry = {'count': 681, 'increment': real[0]['angle_increment'],
+                'angle_min': real[0]['angle_min']}
+    rows = iter(real * 10)
+
+    def real_scan():
+        return make_scan(ranges=next(rows)['ranges'], **geometry)
+
+    def driving_on_real_scans():
+        return len(probe.decisions) >= 20 and any(s.message == 'driving' for s in probe.health)
+    assert probe.stream_until(driving_on_real_scans, 30.0, scan_factory=real_scan), (
+        f'{len(probe.decisions)} decisions, health {[s.message for s in probe.health]}')
+    moving = [twist for _, twist in probe.commands if twist.linear.x > 0.0]
+    started = next(index for index, (_, twist) in enumerate(probe.commands)
+                   if twist.linear.x > 0.0)
+    assert len(moving) == len(probe.commands) - started, 'the robot stopped on real scans'
+    status = stop_for_blind_scans(probe, [math.nan] * 681, geometry)
+    assert '681 of the 681 inside the model' in status.message

@@ -1,10 +1,13 @@
-"""``scan_doctor`` over real DDS: reports usable scans and says why unusable ones are not."""
+"""``scan_doctor`` over real DDS: usable scans, why unusable ones are not, and warnings."""
 
 import math
 import sys
 
+import numpy as np
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
+
+from test_scan_real_logs import carmen_scans, hokuyo_scans  # noqa: I100 - test helper module
 
 DOCTOR = [sys.executable, '-m', 'macn_nav.nodes.scan_doctor', '--ros-args',
           '-p', 'report_period:=0.3']
@@ -47,3 +50,42 @@ def test_unusable_scan_is_reported_with_the_reason(launch, ros_node):
     publish_until(ros_node, doctor, make_scan(increment=0.0),
                   r'UNUSABLE scan .*angle_increment is 0')
     assert doctor.running()
+
+
+def test_blind_scan_is_unusable_with_the_reason(launch, ros_node):
+    doctor = launch(DOCTOR, name='scan_doctor')
+    scan = make_scan()
+    scan.ranges = [math.nan] * 360
+    publish_until(ros_node, doctor, scan,
+                  r'UNUSABLE scan \(360 beams.*too many invalid readings: 240 of the 240 inside '
+                  r"the model's field of view \(100\.0%\)")
+
+
+def real_scan(ranges, angle_min, angle_increment, range_min, range_max, **_):
+    scan = make_scan(count=len(ranges), increment=angle_increment)
+    scan.angle_min = angle_min
+    scan.angle_max = angle_min + (len(ranges) - 1) * angle_increment
+    scan.range_min, scan.range_max = range_min, range_max
+    scan.ranges = [float(value) for value in ranges]
+    return scan
+
+
+def test_hokuyo_reporting_errors_as_zero_is_usable_with_a_too_close_warning(
+        launch, ros_node, shared_dir):
+    doctor = launch(DOCTOR, name='scan_doctor')
+    worst = max(hokuyo_scans(shared_dir), key=lambda scan: np.mean(scan['ranges'] < 0.02))
+    publish_until(ros_node, doctor, real_scan(**worst),
+                  r'usable scan \(681 beams.*too close 13\.7%')
+    publish_until(ros_node, doctor, real_scan(**worst),
+                  r"13\.7% of the readings inside the model's field of view are too close.*"
+                  r'Hokuyo drivers report their errors as 0')
+    assert doctor.search('covers') is None, 'a 239 degree URG covers the 240 degree model'
+
+
+def test_sick_covering_180_degrees_draws_a_coverage_warning(launch, ros_node, shared_dir):
+    doctor = launch(DOCTOR, name='scan_doctor')
+    intel = next(carmen_scans(shared_dir / 'data/real_scans/intel_research_lab/intel.gfs.log'))
+    publish_until(ros_node, doctor, real_scan(**intel),
+                  r'usable scan \(180 beams.*coverage 76%, invalid 0\.0%, too close 0\.0%')
+    publish_until(ros_node, doctor, real_scan(**intel),
+                  r"the lidar covers 76% of the model's 240 deg field of view")

@@ -27,7 +27,7 @@ def test_ninety_percent_invalid_is_refused_wherever_the_invalid_readings_are():
     rng = np.random.default_rng(0)
     for invalid in (np.arange(681) < 613, rng.permutation(681) < 613):
         ranges = np.where(invalid, math.nan, 2.0)
-        with pytest.raises(ScanError, match=r'613 of the 681 .*\(90\.0%\).*max_invalid_share 0\.5'):
+        with pytest.raises(ScanError, match=r'613 of the 681 .*\(90\.0%\).*share 0\.5 allows'):
             urg_scan(ranges)
 
 

@@ -126,7 +126,8 @@ class LearnerNode(Node):
 
     def on_scan(self, scan):
         try:
-            model_input = scan_message_to_input(scan, self.spec)
+            # Keep every scan the policy may have decided on, whatever its max_invalid_share.
+            model_input = scan_message_to_input(scan, self.spec, max_invalid_share=1.0)
         except ScanError:
             return  # the policy drops it too, so no decision can name it
         self.assembler.add_scan((int(scan.header.stamp.sec), int(scan.header.stamp.nanosec)),

@@ -2,7 +2,7 @@
 
 import math
 
-from macn_nav.scan import ScanSpec
+from macn_nav.scan import MAX_INVALID_SHARE, ScanSpec
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 
@@ -50,6 +50,15 @@ def declare_scan_spec(node, default: ScanSpec = ScanSpec()) -> ScanSpec:
         range_max=declare_float(node, 'scan.range_max', default.range_max, 0.1, 100.0,
                                 'Range in metres that normalises to 1.0 (no return)'),
     )
+
+
+def declare_max_invalid_share(node) -> float:
+    """Declare ``scan.max_invalid_share``, beyond which a scan counts as blind; returns it."""
+    return declare_float(
+        node, 'scan.max_invalid_share', MAX_INVALID_SHARE, 0.0, 1.0,
+        'Largest share of the readings inside the model field of view that may be invalid (NaN '
+        'or negative) before a scan is refused as blind. Default 0.5: real Hokuyo and SICK logs '
+        'show at most 13.7 %, even counting Hokuyo error codes as invalid (macn_nav.scan)')
 
 
 def reject_non_finite(parameters) -> SetParametersResult:

@@ -7,7 +7,9 @@ once, so the recurrent state advances once per scan, and between scans the last 
 With ``control_mode: scan`` it decides as each scan arrives instead (lowest latency).
 It stops the robot (zero Twist, repeated every period) when:
 
-* no valid scan arrived for ``watchdog_timeout`` s (the watchdog), until scans return;
+* no valid scan arrived for ``watchdog_timeout`` s (the watchdog), until scans return; a blind
+  scan (too many invalid readings, :func:`~macn_nav.scan.scan_to_input`) is not valid, and
+  ``/diagnostics`` names why the last scan was refused;
 * the model's output is not finite;
 * an episode ended (``macn/episode`` goal / collision / timeout), until the next start;
 * the process is asked to stop (SIGINT / SIGTERM): a final zero Twist goes out before exit.
@@ -20,6 +22,7 @@ Health goes to ``/diagnostics`` once a second.
 """
 
 import math
+import re
 import threading
 import time
 
@@ -32,7 +35,8 @@ from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEve
                              WEIGHTS_TOPIC, WeightsUpdate)
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input, twist_for_action
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
-from macn_nav.nodes.parameters import declare_scan_spec, reject_non_finite
+from macn_nav.nodes.parameters import declare_max_invalid_share, declare_scan_spec
+from macn_nav.nodes.parameters import reject_non_finite
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import command_qos, latched_qos
 from macn_nav.scan import ScanError
@@ -77,6 +81,7 @@ class PolicyNode(Node):
             raise ValueError(f'scan.beams {spec.beams} differs from the {weights.spec.beams} '
                              'of the checkpoint')
         self.spec = spec
+        self.max_invalid_share = declare_max_invalid_share(self)
         torch.set_num_threads(declare_int(self, 'torch_threads', 1, 1, 16,
                                           'Threads torch may use for one forward pass'))
         greedy = declare_bool(self, 'greedy', False,
@@ -112,6 +117,7 @@ class PolicyNode(Node):
         self.steps_this_second = 0
         self.inference_ms = []
         self.scan_errors = {}
+        self.refusal = None  # why the scans since the last valid one were refused
         self.get_logger().info(
             f'policy ready: weights {weights.version} ({weights.path}), '
             f'{len(self.action_set)} actions at {self.action_set.forward_speed} m/s, '
@@ -160,10 +166,12 @@ class PolicyNode(Node):
 
     def on_scan(self, scan):
         try:
-            model_input = scan_message_to_input(scan, self.spec)
+            model_input = scan_message_to_input(scan, self.spec, self.max_invalid_share)
         except ScanError as error:
-            self.log_scan_error(str(error))
+            self.refusal = str(error)
+            self.log_scan_error(self.refusal)
             return
+        self.refusal = None
         stamp = (int(scan.header.stamp.sec), int(scan.header.stamp.nanosec))
         self.latest = (model_input, stamp, self.now())
         if self.act_on_scan and self.stopped_reason is None:
@@ -173,9 +181,11 @@ class PolicyNode(Node):
 
     def log_scan_error(self, reason):
         # One line per distinct reason every 2 s: a flood of bad scans must not flood the log.
+        # Reasons that differ only in their numbers (how many readings were invalid) are one.
+        kind = re.sub(r'\d+(\.\d+)?', '#', reason)
         now = time.monotonic()
-        if now - self.scan_errors.get(reason, -math.inf) >= 2.0:
-            self.scan_errors[reason] = now
+        if now - self.scan_errors.get(kind, -math.inf) >= 2.0:
+            self.scan_errors[kind] = now
             self.get_logger().error(f'dropped unusable scan: {reason}')
 
     def on_episode(self, message):
@@ -231,7 +241,9 @@ class PolicyNode(Node):
             return
         if latest is None or self.now() - latest[2] > self.watchdog_timeout:
             if not self.watchdog_tripped:
-                self.get_logger().warn(f'no valid scan for {self.watchdog_timeout} s: stopping')
+                refused = f' (the last was refused: {self.refusal})' if self.refusal else ''
+                self.get_logger().warn(
+                    f'no valid scan for {self.watchdog_timeout} s: stopping{refused}')
             self.watchdog_tripped = True
             self.publish_command(Twist())
             return
@@ -277,7 +289,9 @@ class PolicyNode(Node):
         self.inference_ms = []
         status = DiagnosticStatus(name='macn_nav/policy_node', hardware_id='policy')
         if self.watchdog_tripped:
-            status.level, status.message = DiagnosticStatus.ERROR, 'watchdog: no valid scan'
+            status.level = DiagnosticStatus.ERROR
+            status.message = 'watchdog: no valid scan' + (
+                f'; the last was refused: {self.refusal}' if self.refusal else '')
         elif self.stopped_reason is not None:
             status.level, status.message = DiagnosticStatus.OK, self.stopped_reason
         else:
@@ -287,6 +301,7 @@ class PolicyNode(Node):
             ('inference_ms_p50', f'{np.percentile(samples, 50):.3f}'),
             ('inference_ms_max', f'{samples.max():.3f}'),
             ('weights_version', self.controller.weights.version),
+            ('scan_refused', self.refusal or ''),
             ('episode', self.episode), ('step', self.step))]
         self.steps_this_second = 0
         array = DiagnosticArray(status=[status])
