@@ -7,7 +7,11 @@ rays' mask include group 2 only in episodes where the optional obstacles are pre
 group 4, so robots neither see nor touch each other and B robots cost one ray batch.
 """
 
+from contextlib import contextmanager
+import ctypes
 import math
+import os
+import sys
 
 from macn_nav.scan import ScanSpec
 import numpy as np
@@ -23,6 +27,31 @@ MAX_COMPOUND_SHAPES = 16
 PARK = (0.0, 0.0, -10.0)  # robots wait here, below the floor and any scan plane
 
 
+@contextmanager
+def _stdout_to_stderr():
+    """Send what C code writes to file descriptor 1 to descriptor 2 instead, while inside."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        ctypes.CDLL(None).fflush(None)  # C stdio may still hold the text for descriptor 1
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def bullet_client_direct() -> bullet_client.BulletClient:
+    """
+    Connect a headless pybullet client without a word on stdout.
+
+    pybullet prints ``argv[0]=`` from C on connecting, which would break the one JSON line that
+    ``macn_eval --json`` and the other CLIs end their stdout with; it goes to stderr instead.
+    """
+    with _stdout_to_stderr():
+        return bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+
+
 def _quaternion(yaw):
     return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
 
@@ -35,7 +64,7 @@ class BulletWorld:
                  ray_threads: int = 1):
         """Build the bodies; ``ray_threads`` is pybullet's ``numThreads`` for ray batches."""
         self.world, self.robot = world, robot
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.client = bullet_client_direct()
         self._static_body(world.walls, WALLS)
         if world.blocker:
             self._static_body(world.blocker, OPTIONAL)

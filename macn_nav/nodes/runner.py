@@ -4,14 +4,24 @@ The Jazzy ``main()`` shape shared by every node: init, spin, stop on signals, cl
 rclpy's own signal handlers shut the context down before we can speak, so the nodes install
 their own for SIGINT and SIGTERM: spinning stops, the node's ``on_shutdown()`` (the policy's final
 zero Twist) runs while publishers still work, then the node is destroyed.
+
+``-h`` / ``--help`` anywhere on the command line (``--ros-args --help`` too) prints what the node
+does and its parameters from its params file, and exits before rclpy is initialised: no node,
+no DDS participant, no file.
 """
 
+import inspect
 import signal
 import sys
 
+from macn_nav.cli import params_dirs
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
+import yaml
+
+HELP_FLAGS = ('-h', '--help')
 
 
 class StopRequested(Exception):
@@ -22,14 +32,58 @@ def _raise_stop(signum, frame):
     raise StopRequested(signal.Signals(signum).name)
 
 
-def run(node_factory, args=None) -> int:
+def params_file(name: str):
+    """Return the params YAML whose top level configures node ``name``, or None."""
+    for folder in params_dirs():
+        for path in sorted(folder.glob('*.yaml')):
+            try:
+                data = yaml.safe_load(path.read_text())
+            except (OSError, yaml.YAMLError):
+                continue
+            if isinstance(data, dict) and isinstance(data.get(name), dict) and \
+                    'ros__parameters' in data[name]:
+                return path
+    return None
+
+
+def node_help(node_factory, name: str) -> str:
+    """Return the ``--help`` text of node ``name``: its module docstring and its params file."""
+    module = sys.modules.get(getattr(node_factory, '__module__', ''))
+    about = inspect.cleandoc(getattr(module, '__doc__', None) or '').replace('``', '')
+    lines = [f'usage: {name} [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] '
+             '[-r FROM:=TO ...]]', '', about, '']
+    path = params_file(name)
+    if path is None:
+        lines.append('Parameters: no params file configures this node.')
+    else:
+        lines += [f'Parameters and their defaults ({path}):', '']
+        lines += ['    ' + line if line.strip() else '' for line in
+                  path.read_text().rstrip().splitlines()]
+    lines += ['', 'Set parameters one by one, or all from a params file (an edited copy of the '
+              'one above), and remap topics:', f'    {name} --ros-args -p NAME:=VALUE [-p ...]',
+              f'    {name} --ros-args --params-file {path or "FILE"}',
+              f'    {name} --ros-args -r FROM:=TO']
+    return '\n'.join(lines)
+
+
+def run(node_factory, args=None, name=None) -> int:
     """
     Construct the node, spin it until a signal, shut it down; returns the exit code.
 
-    A node that cannot start (a bad parameter, a broken checkpoint) logs one line saying why and
-    the process exits with 2.
+    ``args``: the command line (default ``sys.argv``); with ``-h`` or ``--help`` in it, print
+    :func:`node_help` for ``name`` and return 0. ROS arguments that rcl refuses, or a node that
+    cannot start (a bad parameter, a broken checkpoint), print one line saying why and return 2.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    argv = sys.argv if args is None else args
+    name = name or getattr(node_factory, '__name__', 'node')
+    if any(arg in HELP_FLAGS for arg in argv):
+        print(node_help(node_factory, name))
+        return 0
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except (rclpy_implementation.UnknownROSArgsError, rclpy_implementation.RCLError) as error:
+        print(f'{name}: bad ROS arguments: {error} (see {name} --help)', file=sys.stderr)
+        return 2
     stop_signals = (signal.SIGINT, signal.SIGTERM)
     for sig in stop_signals:
         signal.signal(sig, _raise_stop)
@@ -60,9 +114,19 @@ def run(node_factory, args=None) -> int:
     return code
 
 
-def main_for(node_factory):
-    """Make a console-script ``main(args=None)`` for ``node_factory``."""
+def main_for(node_factory, name=None):
+    """
+    Make a console-script ``main(args=None)`` for ``node_factory``.
+
+    ``name``: the executable's (and node's) name, which its params file configures; default
+    the last part of the factory's module name (``macn_nav.nodes.policy_node`` ->
+    ``policy_node``), also when that module runs as ``python -m``.
+    """
+    module = sys.modules.get(getattr(node_factory, '__module__', ''))
+    spec = getattr(module, '__spec__', None)
+    name = name or getattr(spec, 'name', getattr(module, '__name__', 'node')).rsplit('.', 1)[-1]
+
     def main(args=None):
-        sys.exit(run(node_factory, args))
+        sys.exit(run(node_factory, args, name))
     main.__doc__ = f'Run {getattr(node_factory, "__name__", "the node")} until interrupted.'
     return main
