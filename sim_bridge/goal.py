@@ -66,6 +66,17 @@ def validate_region(region) -> GoalRegion:
     raise SimError(f'goal region must be a CircleRegion or RectRegion, got {region!r}')
 
 
+def as_region(value) -> GoalRegion:
+    """Return ``value``, a region or three numbers ``(x, y, radius)`` of a disc, as a region."""
+    if not isinstance(value, (CircleRegion, RectRegion)):
+        try:
+            value = CircleRegion(*(float(item) for item in value))
+        except (TypeError, ValueError) as error:
+            raise SimError(f'goal must be a region or three numbers (x, y, radius), got '
+                           f'{value!r}') from error
+    return validate_region(value)
+
+
 def inside(x, y, region: GoalRegion):
     """Whether positions ``(x, y)`` lie inside ``region``: bools, numpy arrays or scalars alike."""
     if isinstance(region, CircleRegion):
@@ -73,6 +84,16 @@ def inside(x, y, region: GoalRegion):
     if isinstance(region, RectRegion):
         return ((x >= region.x_min) & (x <= region.x_max)
                 & (y >= region.y_min) & (y <= region.y_max))
+    raise SimError(f'goal region must be a CircleRegion or RectRegion, got {region!r}')
+
+
+def region_bounds(region: GoalRegion):
+    """``(x_min, y_min, x_max, y_max)`` of ``region``."""
+    if isinstance(region, CircleRegion):
+        return (region.x - region.radius, region.y - region.radius, region.x + region.radius,
+                region.y + region.radius)
+    if isinstance(region, RectRegion):
+        return tuple(region)
     raise SimError(f'goal region must be a CircleRegion or RectRegion, got {region!r}')
 
 

@@ -35,6 +35,7 @@ import yaml
 
 UNKNOWN = -1
 MODES = ('trinary', 'scale', 'raw')
+UNIT_SQUARE = np.array([[0, 0], [1, 0], [1, 1], [0, 1]])
 
 
 @dataclass(frozen=True)
@@ -216,6 +217,70 @@ def cell_centre(info: MapInfo, row: int, col: int) -> Tuple[float, float]:
     local_x, local_y = (col + 0.5) * info.resolution, (row + 0.5) * info.resolution
     return (ox + math.cos(yaw) * local_x - math.sin(yaw) * local_y,
             oy + math.sin(yaw) * local_x + math.cos(yaw) * local_y)
+
+
+def _to_cells(info: MapInfo, points) -> np.ndarray:
+    """World points ``(N, 2)`` in map cell units ``(col, row)``, fractional (0 at the origin)."""
+    ox, oy, yaw = info.origin
+    cos, sin = math.cos(yaw), math.sin(yaw)
+    offsets = np.asarray(points, dtype=np.float64) - (ox, oy)
+    return offsets @ np.array([[cos, -sin], [sin, cos]]) / info.resolution
+
+
+def map_corners(info: MapInfo, shape) -> np.ndarray:
+    """World corners ``(4, 2)`` of the area of a map of ``shape`` ``(rows, cols)``."""
+    rows, cols = shape
+    ox, oy, yaw = info.origin
+    cos, sin = math.cos(yaw), math.sin(yaw)
+    local = np.array([[0, 0], [cols, 0], [cols, rows], [0, rows]]) * info.resolution
+    return local @ np.array([[cos, sin], [-sin, cos]]) + (ox, oy)
+
+
+def footprint_cells(info: MapInfo, shape, corners):
+    """
+    Cells under a convex footprint given by its world ``corners`` ``(K, 2)`` in order.
+
+    Returns ``(within, rows, cols)``: whether the footprint lies within the area of a map of
+    ``shape`` ``(rows, cols)``, and the indices of the cells it overlaps (touching is not
+    overlapping).
+    """
+    polygon = _to_cells(info, corners)
+    low, high = polygon.min(axis=0), polygon.max(axis=0)
+    within = bool((low >= 0.0).all() and high[0] <= shape[1] and high[1] <= shape[0])
+    cols, rows = (grid.ravel() for grid in np.meshgrid(
+        np.arange(max(math.floor(low[0]), 0), min(math.ceil(high[0]), shape[1])),
+        np.arange(max(math.floor(low[1]), 0), min(math.ceil(high[1]), shape[0]))))
+    squares = np.stack([cols, rows], axis=1)[:, None, :] + UNIT_SQUARE
+    # Separating axes: the cell sides (the index ranges above) and the footprint's edge normals.
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    overlap = np.ones(cols.size, dtype=bool)
+    for normal in np.stack([-edges[:, 1], edges[:, 0]], axis=1):
+        cell, footprint = squares @ normal, polygon @ normal
+        overlap &= (cell.max(axis=1) > footprint.min()) & (cell.min(axis=1) < footprint.max())
+    return within, rows[overlap], cols[overlap]
+
+
+def clear_of(mask: np.ndarray, info: MapInfo, points, clearance: float) -> np.ndarray:
+    """
+    ``(N,)`` bool: world ``points`` on a map cell farther than ``clearance`` from any true cell.
+
+    Distances are from the centre of the point's cell to the nearest edge of each ``mask`` cell;
+    points off the map are never clear.
+    """
+    cells = np.floor(_to_cells(info, points)).astype(np.int64)
+    cols, rows = cells[:, 0], cells[:, 1]
+    clear = (rows >= 0) & (rows < mask.shape[0]) & (cols >= 0) & (cols < mask.shape[1])
+    reach = clearance / info.resolution
+    span = math.ceil(reach + 0.5)
+    for row_step in range(-span, span + 1):
+        for col_step in range(-span, span + 1):
+            if math.hypot(max(abs(row_step) - 0.5, 0.0), max(abs(col_step) - 0.5, 0.0)) > reach:
+                continue
+            row, col = rows + row_step, cols + col_step
+            on_map = clear & (row >= 0) & (row < mask.shape[0]) & (col >= 0) & \
+                (col < mask.shape[1])
+            clear[on_map] &= ~mask[row[on_map], col[on_map]]
+    return clear
 
 
 def map_boxes(path, unknown_is_obstacle: bool = False) -> Tuple[MapInfo, np.ndarray, List[Box]]:

@@ -14,9 +14,13 @@ from dataclasses import dataclass
 import math
 from typing import Optional, Tuple
 
+import numpy as np
 from sim_bridge.geometry import as_pose, Box, Pose, SimError, solid, wall
-from sim_bridge.goal import CircleRegion, GoalRegion, validate_region
-from sim_bridge.map_loader import map_boxes
+from sim_bridge.goal import as_region, CircleRegion, goal_reached, GoalRegion, inside
+from sim_bridge.goal import region_bounds
+from sim_bridge.map_loader import cell_centre, clear_of, footprint_cells, map_boxes
+from sim_bridge.map_loader import map_corners, MapInfo, obstacle_mask
+from sim_bridge.robot import ScarabConfig
 
 MAP_PREFIX = 'map:'
 T = 0.075  # half a wall thickness: a wall's centre line sits this far behind its inner face
@@ -182,21 +186,64 @@ WORLDS = {'circuit': circuit, 'circuit2': circuit2, 'levine_world': levine_world
 """Built-in worlds by name; each function's docstring gives the geometry and path lengths."""
 
 
-def map_world(path, start=None, goal: Optional[GoalRegion] = None,
-              goal_reward: float = 500.0, unknown_is_obstacle: bool = False) -> WorldSpec:
-    """Build a world from a map_server YAML; ``start``/``goal`` override the YAML's keys."""
-    info, _, boxes = map_boxes(path, unknown_is_obstacle)
+def map_world(path, start=None, goal=None, goal_reward: float = 500.0,
+              unknown_is_obstacle: bool = False,
+              robot: ScarabConfig = ScarabConfig()) -> WorldSpec:
+    """
+    Build a world from a map_server YAML; ``start``/``goal`` override the YAML's keys.
+
+    ``start``: ``(x, y, yaw)``; ``goal``: a region or ``(x, y, radius)`` of a disc. An impossible
+    task is refused with a :class:`SimError` that says why: ``robot``'s body at the start off
+    the map or on an occupied cell, a goal with no free spot that the robot fits on, or a start
+    already inside the goal.
+    """
+    info, grid, boxes = map_boxes(path, unknown_is_obstacle)
     start = start if start is not None else info.start
     if start is None:
         raise SimError(f'map world {path} needs a start pose: pass start=(x, y, yaw) or add '
                        "'start: [x, y, yaw]' to the YAML")
+    goal = goal if goal is not None else info.goal
     if goal is None:
-        if info.goal is None:
-            raise SimError(f'map world {path} needs a goal: pass goal=CircleRegion(...) or add '
-                           "'goal: [x, y, radius]' to the YAML")
-        goal = CircleRegion(*info.goal)
-    return WorldSpec(name=f'{MAP_PREFIX}{path}', walls=tuple(boxes), goal=validate_region(goal),
-                     start=as_pose(start, 'start'), goal_reward=float(goal_reward))
+        raise SimError(f'map world {path} needs a goal: pass goal=(x, y, radius) or a region, '
+                       "or add 'goal: [x, y, radius]' to the YAML")
+    start, goal = as_pose(start, 'start'), as_region(goal)
+    _check_task(info, obstacle_mask(grid, info, unknown_is_obstacle), start, goal, robot)
+    return WorldSpec(name=f'{MAP_PREFIX}{path}', walls=tuple(boxes), goal=goal, start=start,
+                     goal_reward=float(goal_reward))
+
+
+def _check_task(info: MapInfo, occupied: np.ndarray, start: Pose, goal: GoalRegion,
+                robot: ScarabConfig):
+    """Raise :class:`SimError` when no episode of the task could go right (see map_world)."""
+    body = Box(start.x, start.y, robot.length, robot.width, start.yaw)
+    where = f'start ({start.x:g}, {start.y:g}, {start.yaw:g}) puts the ' \
+            f'{robot.length:g} x {robot.width:g} m robot'
+    within, rows, cols = footprint_cells(info, occupied.shape, body.corners())
+    if not within:
+        corners = map_corners(info, occupied.shape)
+        low, high = corners.min(axis=0), corners.max(axis=0)
+        raise SimError(f'{where} off the map, which spans x {low[0]:g} to {high[0]:g} and '
+                       f'y {low[1]:g} to {high[1]:g}')
+    hits = occupied[rows, cols]
+    if hits.any():
+        x, y = cell_centre(info, int(rows[hits][0]), int(cols[hits][0]))
+        raise SimError(f'{where} on an occupied map cell at ({x:.2f}, {y:.2f})')
+    # The goal is reachable where the disc inside the robot's body fits: on a point of the region
+    # (sampled every half cell, and its centre for regions smaller than a cell) whose cell is
+    # half a robot width clear of walls.
+    x_min, y_min, x_max, y_max = region_bounds(goal)
+    step = 0.5 * info.resolution
+    xs, ys = np.meshgrid(np.arange(x_min, x_max + step, step), np.arange(y_min, y_max + step,
+                                                                         step))
+    points = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    points = np.concatenate([[(0.5 * (x_min + x_max), 0.5 * (y_min + y_max))],
+                             points[inside(points[:, 0], points[:, 1], goal)]])
+    if not clear_of(occupied, info, points, 0.5 * min(robot.length, robot.width)).any():
+        raise SimError(f'goal {goal} lies in a wall or off the map: no free spot in it fits '
+                       'the robot')
+    if goal_reached(start, goal):
+        raise SimError(f'start ({start.x:g}, {start.y:g}) is inside the goal {goal}: every '
+                       'episode would end at once')
 
 
 def get_world(name: str, **map_options) -> WorldSpec:

@@ -1,4 +1,9 @@
-"""map_server maps: modes, negate, thresholds, origin yaw, box merging, real maps, map worlds."""
+"""
+map_server maps: modes, negate, thresholds, origin yaw, box merging, real maps, map worlds.
+
+A map world refuses a task that cannot go right: the robot's body off the map or on an occupied
+cell at the start, a goal with no room for the robot, a start inside the goal.
+"""
 
 import math
 from pathlib import Path
@@ -7,12 +12,13 @@ import numpy as np
 from PIL import Image
 import pytest
 from sim_bridge.env import ScarabNavEnv
-from sim_bridge.geometry import SimError
-from sim_bridge.goal import CircleRegion
-from sim_bridge.map_loader import (cell_centre, map_boxes, merge_cells, obstacle_mask,
-                                   occupancy_grid, read_map_yaml, world_to_cell)
+from sim_bridge.geometry import Box, Pose, SimError
+from sim_bridge.goal import CircleRegion, RectRegion
+from sim_bridge.map_loader import (cell_centre, footprint_cells, map_boxes, merge_cells,
+                                   obstacle_mask, occupancy_grid, read_map_yaml, world_to_cell)
+from sim_bridge.robot import ScarabConfig
 from sim_bridge.simulator import BulletWorld
-from sim_bridge.worlds import get_world
+from sim_bridge.worlds import get_world, WorldSpec
 
 SHARED_MAPS = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'maps'
 
@@ -78,7 +84,7 @@ def test_origin_yaw_rotates_the_walls_and_the_lidar_sees_them(tmp_path):
     pixels[:, 15] = 0
     yaw = math.pi / 2
     origin = (3.0, -1.0, yaw)
-    path = _write_map(tmp_path, pixels, origin=origin, extra='start: [3.0, -0.5, 0.0]\n'
+    path = _write_map(tmp_path, pixels, origin=origin, extra='start: [2.0, 0.0, 1.5708]\n'
                       'goal: [2.0, 0.5, 0.3]\n')
     info, grid, boxes = map_boxes(path)
     assert len(boxes) == 1 and boxes[0].yaw == pytest.approx(yaw)
@@ -108,6 +114,73 @@ def test_a_map_world_runs_as_an_env_and_needs_start_and_goal(tmp_path):
     assert info['outcome'] == 'goal' and reward == 501.0
 
 
+def write_room_map(folder, extra=''):
+    """
+    Write a 4 m x 2 m room at 0.05 m per cell: walls 0.1 m thick, a pillar [2, 2.2] x [0.8, 1.2].
+
+    Its free corridor along y = 1 leads from x = 0.1 to the pillar and on to x = 3.9.
+    """
+    pixels = np.full((40, 80), 255)
+    pixels[:2, :], pixels[-2:, :], pixels[:, :2], pixels[:, -2:] = 0, 0, 0, 0
+    pixels[16:24, 40:44] = 0
+    return _write_map(folder, pixels, resolution=0.05, extra=extra)
+
+
+@pytest.mark.parametrize('start, goal, message', [
+    ((0.6, 1.5, 0.0), (3.0, 0.5, 0.3), None),
+    ((1.0, 1.0, 0.0), (1.2, 1.0, 0.5), 'inside the goal'),
+    ((-1.0, 1.0, 0.0), (3.0, 1.0, 0.3), 'off the map, which spans x 0 to 4 and y 0 to 2'),
+    ((3.9, 1.0, 0.0), (3.0, 1.0, 0.3), 'off the map'),  # the nose pokes out through the wall
+    ((2.1, 1.0, 0.0), (3.0, 1.0, 0.3), 'on an occupied map cell'),  # in the pillar
+    ((0.245, 1.0, 0.0), (3.0, 1.0, 0.3), 'on an occupied map cell'),  # 0.145 m behind, 0.15 needed
+    ((0.245, 1.0, math.pi / 2), (3.0, 1.0, 0.3), None),  # turned: 0.14 m to the side
+    ((1.0, 1.0, 0.0), (2.1, 1.0, 0.05), 'lies in a wall'),
+    ((1.0, 1.0, 0.0), (2.1, 1.0, 0.2), 'lies in a wall'),  # the pillar's edge: no room
+    ((1.0, 1.0, 0.0), (2.1, 1.0, 0.4), None),  # beside the pillar there is room
+    ((1.0, 1.0, 0.0), (9.0, 1.0, 0.5), 'lies in a wall or off the map'),
+])
+def test_a_map_world_refuses_a_task_that_cannot_go_right(tmp_path, start, goal, message):
+    path = write_room_map(tmp_path)
+    if message is None:
+        assert get_world(f'map:{path}', start=start, goal=goal).goal == CircleRegion(*goal)
+        return
+    with pytest.raises(SimError, match=message) as refusal:
+        get_world(f'map:{path}', start=start, goal=goal)
+    assert '\n' not in str(refusal.value)
+
+
+def test_the_yaml_task_is_checked_too_and_a_rect_goal_works(tmp_path):
+    path = write_room_map(tmp_path, 'start: [2.1, 1.0, 0.0]\ngoal: [3.0, 1.0, 0.3]\n')
+    with pytest.raises(SimError, match='occupied'):
+        get_world(f'map:{path}')
+    world = get_world(f'map:{path}', start=(0.6, 1.0, 0.0), goal=RectRegion(3.5, 0.5, 3.8, 1.5))
+    assert world.start == (0.6, 1.0, 0.0)
+    with pytest.raises(SimError, match='inside the goal'):
+        get_world(f'map:{path}', start=(3.6, 1.0, 0.0), goal=RectRegion(3.5, 0.5, 3.8, 1.5))
+    with pytest.raises(SimError, match='three numbers'):
+        get_world(f'map:{path}', goal=(3.0, 1.0))
+
+
+def test_the_footprint_check_agrees_with_pybullet_contacts(tmp_path):
+    path = write_room_map(tmp_path)
+    info, grid, boxes = map_boxes(path)
+    occupied, robot = obstacle_mask(grid, info), ScarabConfig()
+    sim = BulletWorld(WorldSpec('room', tuple(boxes), CircleRegion(3.0, 1.0, 0.3),
+                                Pose(1.0, 1.0, 0.0), 500.0), num_robots=100)
+    rng = np.random.default_rng(0)
+    poses = np.column_stack([rng.uniform(0.15, 3.85, 100), rng.uniform(0.15, 1.85, 100),
+                             rng.uniform(-math.pi, math.pi, 100)])
+    touching = sim.contacts(poses)
+    sim.close()
+    checked = []
+    for x, y, yaw in poses:
+        within, rows, cols = footprint_cells(
+            info, grid.shape, Box(x, y, robot.length, robot.width, yaw).corners())
+        checked.append(not within or bool(occupied[rows, cols].any()))
+    assert 10 < touching.sum() < 90
+    np.testing.assert_array_equal(checked, touching)
+
+
 def test_bad_map_files_raise_sim_error(tmp_path):
     (tmp_path / 'bad.yaml').write_text('image: nowhere.pgm\nresolution: 0.05\n')
     with pytest.raises(SimError, match='origin'):
@@ -135,8 +208,9 @@ def test_real_maps_load_into_few_boxes_that_the_lidar_sees(name):
     rows, cols = np.nonzero(candidates)
     assert rows.size > 0
     picks = np.linspace(0, rows.size - 1, min(rows.size, 60)).astype(int)
-    sim = BulletWorld(get_world(f'map:{path}', start=(0.0, 0.0, 0.0),
-                                goal=CircleRegion(0.0, 0.0, 0.1)))
+    # The walls alone: probes stand anywhere, no task is checked.
+    sim = BulletWorld(WorldSpec(f'map:{path}', tuple(boxes), CircleRegion(0.0, 0.0, 0.1),
+                                Pose(0.0, 0.0, 0.0), 500.0))
     heading = info.origin[2] - math.pi / 2  # the map's -row direction in the world
     probes = np.array([(*cell_centre(info, row + 3, col), heading)
                        for row, col in zip(rows[picks], cols[picks])])
