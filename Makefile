@@ -26,6 +26,10 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest test
 
+# The ROS-free core alone (no DDS, no node processes): the fast loop while editing the math.
+unit: $(STAMP)
+	$(BIN)/python -m pytest test -m 'not ros'
+
 # The simulated robot driven by the shipped circuit weights, recorded to an MCAP bag.
 demo: $(STAMP)
 	rm -rf runs/demo runs/demo_logs

@@ -18,6 +18,22 @@ os.environ['ROS_DOMAIN_ID'] = str(_PROCESS_LEASE.domain_id)
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 
+PROCESS_FIXTURES = frozenset({'launch', 'ros_node', 'ros_domain'})
+"""Fixtures that put real DDS participants or node processes into a test."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """
+    Mark every test that touches DDS as ``ros`` (process level); the rest are unit tests.
+
+    ``make unit`` runs ``-m 'not ros'``: the ROS-free core alone. A module whose tests are
+    process level without these fixtures says so with ``pytestmark = pytest.mark.ros``.
+    """
+    for item in items:
+        if PROCESS_FIXTURES.intersection(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.ros)
+
+
 @pytest.fixture(autouse=True)
 def one_torch_thread():
     """Run torch on one thread: deterministic, and two would stall each other on 2 busy cores."""

@@ -12,6 +12,9 @@ import pytest
 
 from ros_harness import NodeProcess, REPO_ROOT
 
+# A colcon build and installed executables: process level, like the DDS tests.
+pytestmark = pytest.mark.ros
+
 PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'params', 'launch',
                  'macn_nav', 'sim_bridge']
 

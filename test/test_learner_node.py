@@ -228,11 +228,6 @@ def test_a_forced_regression_rolls_back_and_the_policy_drives_the_old_weights(
     assert {d.weights_version for d in robot.run_episode(1.0)} == {'test-v1'}
 
 
-# One rerun, with fresh processes and participants: under heavy load Fast DDS's shared-memory
-# transport has (rarely, ~1 in 6 runs with two CPU hogs) lost all traffic of the *test* process
-# after a peer was SIGKILLed (suspected: the killed participant held a lock of a peer's port;
-# compare eProsima/Fast-DDS#5469). A real regression fails both runs.
-@pytest.mark.flaky(reruns=1)
 def test_sigkill_mid_update_leaves_cmd_vel_at_10_hz_and_a_restart_resumes(
         launch, ros_node, checkpoint, tmp_path):
     stack = start_stack(launch, checkpoint, tmp_path / 'run')
@@ -240,19 +235,24 @@ def test_sigkill_mid_update_leaves_cmd_vel_at_10_hz_and_a_restart_resumes(
     robot.wait_for_graph()
     robot.run_episode(4.0, 'goal')
     robot.publish_event('start')
+    first = len(robot.decisions)
     assert robot.stream_until(lambda: stack['learner'].search('learning from an episode'),
                               timeout=30.0)
     # Kill without waiting: the scans must keep flowing while the learner dies.
     stack['learner'].send(signal.SIGKILL)
-    killed_at = time.monotonic()
+    # The policy may not have seen the episode start yet (it holds zero until then): measure
+    # from its first decision of the episode, which a stall after the kill would also prevent.
+    assert robot.stream_until(lambda: any(d.episode_start for d in robot.decisions[first:]),
+                              timeout=10.0), f'no episode start:\n{stack["policy"].log()}'
+    driving_from = time.monotonic()
     robot.stream(2.5)
     assert stack['learner'].stop() == -signal.SIGKILL
     learned_before = len(re.findall(r'episode \d+ learned', stack['learner'].log()))
-    rate = robot.command_rate(killed_at)
+    rate = robot.command_rate(driving_from)
     assert 9.0 <= rate <= 11.0, (f'cmd_vel at {rate:.2f} Hz after the learner was killed:\n'
                                  f'{stack["policy"].log()}')
     assert all(twist.linear.x > 0.0 for arrival, twist in robot.commands
-               if arrival >= killed_at), 'the policy stopped driving'
+               if arrival >= driving_from), 'the policy stopped driving'
 
     restarted = start_learner(launch, checkpoint, tmp_path / 'run')
     restarted.wait_for_line(rf'resumed from .*: episodes {learned_before},', timeout=20.0)
