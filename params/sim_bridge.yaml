@@ -4,6 +4,8 @@ sim_bridge:
     world: circuit           # circuit, circuit2, levine_world or map:<path to map yaml>
     randomization: nominal   # nominal, reality_gap, domain_randomization
     random_start: false      # draw the start pose along the corridor at each reset
+    # start: [1.0, 2.0, 0.0]  # map worlds: start [x, y, yaw] (unset: the map YAML's start key)
+    # goal: [3.0, 2.0, 0.4]   # map worlds: goal disc [x, y, radius] (unset: the YAML's goal key)
     seed: 0
     real_time_factor: 1.0    # simulated s per wall s, [0.1, 100]; not 1 needs publish_clock
     publish_clock: false     # publish /clock (other nodes: use_sim_time:=true)

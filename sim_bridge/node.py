@@ -8,6 +8,11 @@ stamps with the system clock; with ``publish_clock`` it also publishes ``/clock`
 nodes then run with ``use_sim_time``) and may step faster than real time. A command older than
 ``command_timeout`` s of simulated time stops the robot, like a real base's watchdog.
 
+A map world (``world:=map:<yaml>``) takes its task from ``start`` ``[x, y, yaw]`` and ``goal``
+``[x, y, radius]``, or from the map YAML's keys of those names; an impossible task (the robot off
+the map or in a wall, the goal in a wall, the start inside the goal) stops the node at start-up
+with one line saying why.
+
 ``~/reset`` (``std_srvs/Trigger``) starts a new episode: a new start pose (fixed or random) and,
 in circuit2, a new draw of the bookshelf. After a collision or reaching the goal the robot stays
 where it is until the next reset (the goal checker decides about episodes, not the simulator).
@@ -23,6 +28,7 @@ from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import command_qos
 from nav_msgs.msg import Odometry
 import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -37,6 +43,19 @@ SIM_EPOCH_NS = 1_000_000_000
 """Simulated time of the first step (1 s: ROS treats time 0 as "not set")."""
 
 
+def declare_numbers(node, name, count, description):
+    """Declare an optional list of ``count`` numbers; returns floats, or None while unset."""
+    value = node.declare_parameter(
+        name, None, ParameterDescriptor(description=description, dynamic_typing=True)).value
+    if value is None:
+        return None
+    # Integer and double arrays alike: -p start:=[1, 2, 0] means what it says.
+    if isinstance(value, (str, bytes)) or not hasattr(value, '__len__') or len(value) != count \
+            or not all(type(item) in (int, float) for item in value):
+        raise ValueError(f'parameter {name} must be a list of {count} numbers, got {value!r}')
+    return tuple(float(item) for item in value)
+
+
 class SimBridge(Node):
     """Steps one simulated Scarab per control period and publishes what its sensors see."""
 
@@ -49,6 +68,12 @@ class SimBridge(Node):
                                      'robot)', tuple(PRESETS))
         random_start = declare_bool(self, 'random_start', False,
                                     'Draw the start pose along the corridor at each reset')
+        start = declare_numbers(self, 'start', 3, 'Map worlds: start pose [x, y, yaw] '
+                                "(unset: the map YAML's start)")
+        goal = declare_numbers(self, 'goal', 3, 'Map worlds: goal disc [x, y, radius] '
+                               "(unset: the map YAML's goal)")
+        world_options = {key: value for key, value in (('start', start), ('goal', goal))
+                         if value is not None}
         self.seed = declare_int(self, 'seed', 0, 0, 2 ** 31 - 1, 'Seed of every random draw')
         self.real_time_factor = declare_float(
             self, 'real_time_factor', 1.0, 0.1, 100.0,
@@ -67,7 +92,7 @@ class SimBridge(Node):
         self.spec = declare_scan_spec(self)
         self.batch = EpisodeBatch(world, 1, spec=self.spec, robot=self.robot,
                                   randomization=randomization, random_start=random_start,
-                                  max_steps=2 ** 62)
+                                  max_steps=2 ** 62, world_options=world_options)
         self.batch.rngs[0] = np.random.default_rng(self.seed)
 
         self.scans = self.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
@@ -160,7 +185,7 @@ class SimBridge(Node):
         self.batch.close()
 
 
-main = main_for(SimBridge)
+main = main_for(SimBridge, 'sim_bridge')
 
 
 if __name__ == '__main__':

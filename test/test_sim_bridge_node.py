@@ -13,6 +13,8 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from test_sim_maps import write_room_map  # noqa: I100 - test helper
+
 SIM = [sys.executable, '-m', 'sim_bridge.node', '--ros-args', '-p', 'publish_clock:=true',
        '-p', 'real_time_factor:=5.0']
 CHECKER = [sys.executable, '-m', 'macn_nav.nodes.goal_checker', '--ros-args']
@@ -110,3 +112,24 @@ def test_goal_and_timeout_from_motion_capture_poses(launch, ros_node):
     assert timeout.steps == 20
     goal = run_episode(2.1, 0.9, 'goal')
     assert goal.pose[:2] == (2.1, 0.9) and goal.episode == timeout.episode + 1
+
+
+def test_a_map_world_starts_at_its_start_and_an_impossible_task_stops_the_node(
+        launch, ros_node, tmp_path):
+    room = f'map:{write_room_map(tmp_path)}'
+    goal = ['-p', 'goal:=[3.3, 1.0, 0.3]']
+    refused = launch(SIM + ['-p', f'world:={room}', '-p', 'start:=[2.1, 1.0, 0.0]', *goal],
+                     name='refused')
+    refused.wait_for_line('cannot start', timeout=60.0)
+    assert refused.process.wait(timeout=30.0) == 2
+    assert 'Traceback' not in refused.log()
+    fatal = [line for line in refused.log().splitlines() if 'FATAL' in line]
+    assert len(fatal) == 1 and 'occupied map cell' in fatal[0], refused.log()
+    # Integers are numbers too: [1, 1, 0] is the pose (1.0, 1.0, 0.0).
+    launch(SIM + ['-p', f'world:={room}', '-p', 'start:=[1, 1, 0]', *goal], name='sim_bridge',
+           ready_line=f'simulating {room}')
+    odoms = []
+    ros_node.node.create_subscription(Odometry, 'odom', odoms.append, 10)
+    assert ros_node.spin_until(lambda: odoms, timeout=20.0)
+    position = odoms[0].pose.pose.position
+    assert (position.x, position.y) == (1.0, 1.0)

@@ -7,6 +7,10 @@ episodes, prints each outcome and the success rate, and stops everything (SIGINT
 This is what ``make demo`` runs. DDS discovery stays on this machine
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the environment already says otherwise.
 
+A map world (``--world map:<yaml>`` with ``--start`` and ``--goal``, or the map YAML's keys) is
+checked here first: an impossible task is refused in one line before any node starts. The goal
+checker gets the world's goal region as ``goal.*`` parameters, sim_bridge the world and the task.
+
 Example: ``macn_bringup --world circuit --episodes 5 --record runs/demo``.
 """
 
@@ -18,16 +22,19 @@ import subprocess
 import sys
 import time
 
+from macn_nav.cli import add_world_arguments, world_options
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent, PayloadError
-
-WORLDS = ('circuit', 'circuit2', 'levine_world')
+from sim_bridge.geometry import SimError
+from sim_bridge.goal import region_to_dict
+from sim_bridge.worlds import get_world, WORLDS
 
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(prog='macn_bringup', description=__doc__.splitlines()[1])
-    parser.add_argument('--world', default='circuit', choices=WORLDS)
+    add_world_arguments(parser)
     parser.add_argument('--checkpoint', default='',
-                        help='weights to drive with (default: the shipped ones for the world)')
+                        help='weights to drive with (default: the shipped ones for the world, '
+                        'the circuit ones on a map)')
     parser.add_argument('--episodes', type=int, default=5, help='episodes to run (>= 1)')
     parser.add_argument('--real-time-factor', type=float, default=5.0,
                         help='simulated seconds per wall second, 0.1 to 20')
@@ -49,19 +56,38 @@ def parse_args(argv=None):
     return args
 
 
+def _parameter(name, value) -> list:
+    """``-p name:=value``, doubles spelt as doubles (``5.0``, ``[1.0, 2.0]``) for rcl's parser."""
+    if isinstance(value, (tuple, list)):
+        value = f'[{", ".join(repr(float(item)) for item in value)}]'
+    elif isinstance(value, float):
+        value = repr(value)
+    return ['-p', f'{name}:={value}']
+
+
 def node_commands(args):
-    """``(name, argv)`` of every process of the stack."""
+    """
+    ``(name, argv)`` of every process of the stack.
+
+    Builds the world first: an unknown world or an impossible map task raises ``SimError``.
+    """
     from macn_nav.weights import default_checkpoint
-    checkpoint = args.checkpoint or str(default_checkpoint(args.world))
+    goal = get_world(args.world, **world_options(args)).goal
+    checkpoint = args.checkpoint or str(default_checkpoint(
+        args.world if args.world in WORLDS else 'circuit'))
     python = [sys.executable, '-m']
     sim_time = ['-p', 'use_sim_time:=true']
+    task = [item for key, value in world_options(args).items()
+            for item in _parameter(key, value)]
+    region = [item for key, value in region_to_dict(goal).items()
+              for item in _parameter(f'goal.{key}', value)]
     commands = [
         ('sim_bridge', python + ['sim_bridge.node', '--ros-args', '-p', f'world:={args.world}',
-                                 '-p', f'randomization:={args.randomization}', '-p',
+                                 *task, '-p', f'randomization:={args.randomization}', '-p',
                                  f'seed:={args.seed}', '-p', 'publish_clock:=true', '-p',
                                  f'real_time_factor:={args.real_time_factor}']),
         ('goal_checker', python + ['macn_nav.nodes.goal_checker', '--ros-args', *sim_time,
-                                   '-p', f'world:={args.world}', '-p', 'auto_start:=true',
+                                   *region, '-p', 'auto_start:=true',
                                    '-p', 'reset_service:=/sim_bridge/reset']),
         ('policy_node', python + ['macn_nav.nodes.policy_node', '--ros-args', *sim_time,
                                   '-p', f'checkpoint:={checkpoint}', '-p', f'seed:={args.seed}',
@@ -137,9 +163,14 @@ def run_episodes(args, processes):
 def main(argv=None):
     """Run the simulated stack for a number of episodes and print the success rate."""
     args = parse_args(argv)
+    try:
+        commands = node_commands(args)
+    except SimError as error:
+        print(f'macn_bringup: {error}', file=sys.stderr)
+        return 2
     log_dir = os.path.abspath(args.record + '_logs' if args.record else 'runs/bringup_logs')
     os.makedirs(log_dir, exist_ok=True)
-    processes = start(node_commands(args), log_dir)
+    processes = start(commands, log_dir)
     code = 0
     try:
         ends = run_episodes(args, processes)

@@ -6,7 +6,8 @@ actions from ``pi`` (or, with ``--greedy``, taking the most likely one) and repo
 collision and timeout rates, the mean reward and the mean steps to the goal. The same
 checkpoint, world, seed and flags give the same numbers: env ``i`` is seeded with ``seed + i``,
 the action sampling with ``seed``, and episodes are assigned to envs in a fixed order. With
-``--json`` the last stdout line is one JSON object.
+``--json`` stdout is one JSON object on one line. A map world (``--world map:<yaml>``) takes its
+task from ``--start`` and ``--goal`` or from its YAML, and an impossible task is refused.
 """
 
 import argparse
@@ -17,6 +18,7 @@ from typing import List, Optional
 
 from macn_nav.actions import ActionSet
 from macn_nav.checkpoint import CheckpointError, load_checkpoint
+from macn_nav.cli import add_world_arguments, world_options
 from macn_nav.model.config import ModelError
 from macn_nav.scan import ScanSpec
 import numpy as np
@@ -42,20 +44,21 @@ def check_compatible(metadata, action_set: ActionSet, scan_spec: ScanSpec, path)
 def evaluate(policy, world: str, episodes: int, seed: int = 0, greedy: bool = False,
              num_envs: int = 8, random_start: bool = False, randomization: str = 'nominal',
              action_set: ActionSet = ActionSet(), scan_spec: ScanSpec = ScanSpec(),
-             keep_trajectories: int = 0) -> dict:
+             keep_trajectories: int = 0, map_options: Optional[dict] = None) -> dict:
     """
     Play ``episodes`` episodes and summarise them (the keys of ``macn_eval --json``).
 
     Env ``i`` plays episodes ``i, i + B, i + 2B, ...`` (``B = min(num_envs, episodes)``) so the
     assignment, and thus the result, does not depend on how fast episodes end.
-    ``keep_trajectories``: also return the poses of the first that many episodes.
+    ``keep_trajectories``: also return the poses of the first that many episodes;
+    ``map_options``: a map world's ``start`` and ``goal`` (:func:`sim_bridge.worlds.map_world`).
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise EvalError(f'episodes must be a positive integer, got {episodes!r}')
     envs = min(num_envs, episodes)
     quota = [len(range(index, episodes, envs)) for index in range(envs)]
     env = VectorScarabEnv(world, envs, action_set, scan_spec, randomization=randomization,
-                          random_start=random_start)
+                          random_start=random_start, world_options=map_options)
     generator = torch.Generator().manual_seed(seed)
     policy.eval()
     try:
@@ -115,14 +118,14 @@ def summarise(results, world, greedy, seed, keep_trajectories=0) -> dict:
     return summary
 
 
-def save_trajectories(path, world: str, trajectories) -> None:
+def save_trajectories(path, world: str, trajectories, map_options: Optional[dict] = None) -> None:
     """Draw the kept episodes' paths over the world (green goal, red collision, grey timeout)."""
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot
     from sim_bridge.worlds import get_world
 
-    spec = get_world(world)
+    spec = get_world(world, **(map_options or {}))
     figure, axis = pyplot.subplots(figsize=(6, 6))
     for box in spec.walls + spec.blocker:
         corners = np.array(box.corners())
@@ -143,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     """Command-line interface of ``macn_eval``."""
     parser = argparse.ArgumentParser(prog='macn_eval', description=__doc__.split('\n')[1])
     parser.add_argument('--checkpoint', type=Path, required=True, help='a .safetensors file')
-    parser.add_argument('--world', default='circuit', help='circuit, circuit2, levine_world')
+    add_world_arguments(parser)
     parser.add_argument('--episodes', type=int, default=500)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--greedy', action='store_true',
@@ -156,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--trajectories', type=Path,
                         help="PNG of the first 50 episodes' paths")
     parser.add_argument('--threads', type=int, default=1, help='torch CPU threads')
-    parser.add_argument('--json', action='store_true', help='print one JSON object last')
+    parser.add_argument('--json', action='store_true',
+                        help='print the summary as one JSON object, the only line on stdout')
     return parser
 
 
@@ -172,13 +176,14 @@ def main(argv: Optional[List[str]] = None) -> int:
         check_compatible(metadata, action_set, scan_spec, args.checkpoint)
         summary = evaluate(policy, args.world, args.episodes, args.seed, args.greedy,
                            args.num_envs, args.random_start, args.randomization, action_set,
-                           scan_spec, keep_trajectories=50 if args.trajectories else 0)
+                           scan_spec, keep_trajectories=50 if args.trajectories else 0,
+                           map_options=world_options(args))
     except (CheckpointError, EvalError, ModelError, SimError) as error:
         print(f'macn_eval: {error}', file=sys.stderr)
         return 2
     trajectories = summary.pop('trajectories', None)
     if trajectories is not None:
-        save_trajectories(args.trajectories, args.world, trajectories)
+        save_trajectories(args.trajectories, args.world, trajectories, world_options(args))
     summary = {'checkpoint': str(args.checkpoint), 'variant': policy.variant.value,
                'trained_by': metadata.provenance.get('command'), **summary}
     if args.json:

@@ -12,23 +12,28 @@ and ``learning_curve.png``. With several seeds each run goes to ``DIR/seed_<s>``
 the mean +- std learning curve across them, like the paper's figure.
 
 Settings come from a YAML preset (``--config``, default ``params/train_<world>.yaml``) whose
-keys are the fields of :class:`TrainSettings`; command-line flags override it.
+keys are the fields of :class:`TrainSettings`; command-line flags override it. A map world
+(``--world map:<yaml>``) takes its task from ``--start`` and ``--goal`` (or the preset's
+``start`` / ``goal`` keys, or the map YAML's), starts every episode there, and an impossible
+task is refused before anything is written.
 """
 
 import argparse
 import csv
 from dataclasses import asdict, dataclass, field, fields, replace
+import json
 import math
 from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 from macn_nav.actions import ActionSet
 from macn_nav.checkpoint import CheckpointError, CheckpointMeta, load_training_state, \
     save_checkpoint, save_training_state
+from macn_nav.cli import add_world_arguments, params_dirs, SOURCE_PARAMS_DIR, world_options
 from macn_nav.model.config import ModelConfig, ModelError, Variant
 from macn_nav.model.policy import build_policy
 from macn_nav.rl.config import A2CConfig, RLError
@@ -43,7 +48,6 @@ from sim_bridge.worlds import get_world
 import torch
 import yaml
 
-PARAMS_DIR = Path(__file__).resolve().parents[2] / 'params'
 CSV_FIELDS = ('episode', 'env_steps', 'env', 'route_start', 'demonstrated', 'outcome', 'reward',
               'length', 'rolling_success', 'rolling_reward', 'wall_time')
 STATE_FILE = 'training_state.safetensors'
@@ -59,6 +63,12 @@ class TrainSettings:
 
     world: str = 'circuit'
     """World name (:func:`sim_bridge.worlds.get_world`)."""
+
+    start: Optional[Tuple[float, float, float]] = None
+    """Map worlds: the start pose ``[x, y, yaw]``; None: the map YAML's ``start``."""
+
+    goal: Optional[Tuple[float, float, float]] = None
+    """Map worlds: the goal disc ``[x, y, radius]``; None: the map YAML's ``goal``."""
 
     variant: str = Variant.MA_AC_AR.value
     """``ac``, ``ac_ar``, ``ma_ac`` or ``ma_ac_ar`` (paper: AC, AC+AR, MA+AC, MA+AC+AR)."""
@@ -180,20 +190,14 @@ def load_preset(path) -> TrainSettings:
 
 def default_preset(world: str) -> Optional[Path]:
     """``params/train_<world>.yaml`` from the source tree or the installed share directory."""
-    candidates = [PARAMS_DIR / f'train_{world}.yaml']
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory('macn_nav')) / 'params'
-                          / f'train_{world}.yaml')
-    except (ImportError, LookupError, OSError, ValueError):
-        pass
+    candidates = (folder / f'train_{world}.yaml' for folder in params_dirs())
     return next((path for path in candidates if path.is_file()), None)
 
 
 def source_commit() -> str:
     """Return the git commit of the source tree (provenance), or 'unknown' outside git."""
     try:
-        result = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=PARAMS_DIR.parent,
+        result = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=SOURCE_PARAMS_DIR.parent,
                                 capture_output=True, text=True, timeout=5)
     except (OSError, subprocess.SubprocessError):
         return 'unknown'
@@ -342,7 +346,8 @@ class Run:
         simulator = VectorScarabEnv(settings.world, settings.num_envs, self.action_set,
                                     self.scan_spec, randomization=settings.randomization,
                                     random_start=settings.random_start,
-                                    max_steps=settings.episode_steps)
+                                    max_steps=settings.episode_steps,
+                                    world_options=world_options(settings))
         route = None
         if settings.route_start_fraction > 0.0:
             world = simulator.batch.world
@@ -632,7 +637,7 @@ def train(settings: TrainSettings, directory: Path, resume: bool = False, comman
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface of ``macn_train``."""
     parser = argparse.ArgumentParser(prog='macn_train', description=__doc__.split('\n')[1])
-    parser.add_argument('--world', default='circuit', help='circuit, circuit2, levine_world')
+    add_world_arguments(parser)
     parser.add_argument('--variant', help='ac, ac_ar, ma_ac, ma_ac_ar (default: the preset)')
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument('--episodes', type=int, help='episode budget (default: the preset)')
@@ -646,15 +651,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--threads', type=int, default=1,
                         help='torch CPU threads (1: small batches run fastest single-threaded)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+    parser.add_argument('--json', action='store_true',
+                        help="print the runs' final figures as one JSON object, the only line on "
+                        'stdout')
     return parser
 
 
 def settings_from_args(args) -> TrainSettings:
-    """Preset (``--config`` or the world's) overridden by the flags that were given."""
-    get_world(args.world)  # unknown worlds fail here, before anything is built
+    """
+    Preset (``--config`` or the world's) overridden by the flags that were given.
+
+    The world is built once here, so that an unknown world or an impossible map task fails
+    before anything is written; a world without a start region (a map) disables random starts.
+    """
     preset = args.config if args.config is not None else default_preset(args.world)
     settings = load_preset(preset) if preset is not None else TrainSettings()
-    overrides = {'world': args.world}
+    overrides = {'world': args.world, **world_options(args)}
     if args.variant is not None:
         overrides['variant'] = Variant.parse(args.variant).value
     if args.episodes is not None:
@@ -663,7 +675,10 @@ def settings_from_args(args) -> TrainSettings:
         overrides.update(steps=args.steps, episodes=None)
     if args.num_envs is not None:
         overrides['num_envs'] = args.num_envs
-    return replace(settings, **overrides)
+    settings = replace(settings, **overrides)
+    if get_world(settings.world, **world_options(settings)).start_region is None:
+        settings = replace(settings, random_start=False)
+    return settings
 
 
 def _interrupt(signum, frame):
@@ -698,10 +713,18 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     finally:
         signal.signal(signal.SIGTERM, previous)
-    for run in runs:
-        success, reward = run.rolling()
-        print(f'{run.directory}: {run.progress.episodes} episodes, {run.progress.env_steps} '
-              f'steps, rolling success {success:.2f}, reward {reward:.1f}')
+    results = [{'seed': run.settings.seed, 'directory': str(run.directory),
+                'episodes': run.progress.episodes, 'env_steps': run.progress.env_steps,
+                'rolling_success': success, 'rolling_reward': reward}
+               for run in runs for success, reward in [run.rolling()]]
+    if args.json:
+        print(json.dumps({'world': settings.world, 'variant': settings.variant,
+                          'runs': results}))
+        return 0
+    for result in results:
+        print(f'{result["directory"]}: {result["episodes"]} episodes, {result["env_steps"]} '
+              f'steps, rolling success {result["rolling_success"]:.2f}, reward '
+              f'{result["rolling_reward"]:.1f}')
     return 0
 
 
