@@ -88,7 +88,6 @@ def test_bringup_refuses_an_impossible_map_task_before_starting(
     assert not (tmp_path / 'runs').exists()
 
 
-@pytest.mark.ros
 def test_bringup_drives_a_map_task_to_its_end(room, tmp_path, ros_domain):
     result = subprocess.run(
         [sys.executable, '-m', 'macn_nav.cli.bringup', '--world', room, *TASK, '--episodes',

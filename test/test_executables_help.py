@@ -13,9 +13,6 @@ from sensor_msgs.msg import LaserScan
 
 from ros_harness import REPO_ROOT, ros_environment  # noqa: I100 - test helper module
 
-# Processes beside a DDS probe: process level, like the node tests.
-pytestmark = pytest.mark.ros
-
 
 def console_scripts():
     """``(name, module, function)`` of each entry of setup.py's CONSOLE_SCRIPTS."""
