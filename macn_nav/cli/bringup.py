@@ -57,12 +57,8 @@ def parse_args(argv=None):
 
 
 def _parameter(name, value) -> list:
-    """``-p name:=value``, doubles spelt as doubles (``5.0``, ``[1.0, 2.0]``) for rcl's parser."""
-    if isinstance(value, (tuple, list)):
-        value = f'[{", ".join(repr(float(item)) for item in value)}]'
-    elif isinstance(value, float):
-        value = repr(value)
-    return ['-p', f'{name}:={value}']
+    """``-p name:=value``, a tuple spelt as a YAML list (``[1.0, 2.0, 0.0]``) for rcl."""
+    return ['-p', f'{name}:={list(value) if isinstance(value, (tuple, list)) else value}']
 
 
 def node_commands(args):
