@@ -28,7 +28,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/params', glob('params/*.yaml')),
+        ('share/' + PACKAGE + '/params', glob('params/*.yaml') + glob('params/*.xml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*')),
     ],
     install_requires=['setuptools'],

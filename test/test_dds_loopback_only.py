@@ -2,7 +2,9 @@
 DDS traffic in tests stays on loopback.
 
 A round trip inside a private network namespace sends nothing on its only non-loopback link,
-while the same run with discovery beyond localhost does (the control).
+while the same run with discovery beyond localhost does (the control). The shipped UDP-only Fast
+DDS profile (``params/fastdds_udp_only.xml``) keeps shared memory out of a participant, which
+LOCALHOST discovery always maps (the control for that check).
 
 The namespace and its veth pair are made by the test and removed afterwards; nothing in it can
 reach another host. Needs root and iproute2, so it skips on a user's unprivileged machine.
@@ -18,6 +20,7 @@ import uuid
 import pytest
 
 NODES = Path(__file__).parent / 'nodes'
+UDP_ONLY_PROFILE = Path(__file__).parents[1] / 'params' / 'fastdds_udp_only.xml'
 
 
 def _ip(*args, namespace=None):
@@ -59,20 +62,43 @@ def _veth_packets(namespace):
     return counts
 
 
-def _round_trip(launch, namespace, discovery_range):
+def _round_trip(launch, namespace, discovery_range, env=None):
+    """Start a scan publisher and a listener in ``namespace``; returns the publisher process."""
     inside = ['ip', 'netns', 'exec', namespace, sys.executable]
-    env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': discovery_range}
-    launch(inside + [NODES / 'scan_twist_peer.py'], name='peer', ready_line='peer ready', env=env)
+    env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': discovery_range, **(env or {})}
+    peer = launch(inside + [NODES / 'scan_twist_peer.py'], name='peer', ready_line='peer ready',
+                  env=env)
     listener = launch(inside + [NODES / 'scan_listener.py', '3'], name='listener', env=env)
     listener.wait_for_line(r'scan received 3 beams=100', timeout=30.0)
-    return _veth_packets(namespace)
+    return peer
+
+
+def _shared_memory_segments(process):
+    """Fast DDS shared-memory files mapped by a running process (``ip netns exec`` execs it)."""
+    maps = Path(f'/proc/{process.process.pid}/maps').read_text().splitlines()
+    return {line.split()[-1] for line in maps if '/dev/shm/fastrtps' in line}
 
 
 def test_localhost_discovery_sends_nothing_beyond_loopback(launch, namespace):
     before = _veth_packets(namespace)
-    assert _round_trip(launch, namespace, 'LOCALHOST') == before
+    _round_trip(launch, namespace, 'LOCALHOST')
+    assert _veth_packets(namespace) == before
 
 
 def test_control_subnet_discovery_is_seen_on_the_link(launch, namespace):
     # Without this, the test above could pass because the counters never move at all.
-    assert _round_trip(launch, namespace, 'SUBNET') > 0
+    _round_trip(launch, namespace, 'SUBNET')
+    assert _veth_packets(namespace) > 0
+
+
+def test_the_udp_only_profile_keeps_shared_memory_out(launch, namespace):
+    peer = _round_trip(launch, namespace, 'SUBNET',
+                       env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(UDP_ONLY_PROFILE)})
+    assert _shared_memory_segments(peer) == set()
+
+
+def test_control_localhost_discovery_maps_shared_memory(launch, namespace):
+    # rmw_fastrtps adds its shared-memory transport under LOCALHOST, even with the profile.
+    peer = _round_trip(launch, namespace, 'LOCALHOST',
+                       env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(UDP_ONLY_PROFILE)})
+    assert _shared_memory_segments(peer)
