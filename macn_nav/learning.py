@@ -47,7 +47,7 @@ from macn_nav.model.policy import detach_state
 from macn_nav.rl.config import A2CConfig
 from macn_nav.rl.rollout import Rollout
 from macn_nav.rl.update import a2c_update, make_optimizer, UpdateStats
-from macn_nav.scan import laserscan_fields, scan_to_input, ScanError
+from macn_nav.scan import ACCEPT_EVERY_SCAN, laserscan_fields, scan_to_input, ScanError
 import numpy as np
 import torch
 
@@ -767,9 +767,11 @@ def learn_from_bag(bag, tuner: FineTuner, scan_topic: str = '/scan') -> List[Lea
         value = decoders[message.topic](message.data)
         try:
             if message.topic == scan_topic:
+                # Like the live learner: keep every scan the policy may have decided on.
                 assembler.add_scan((int(value.header.stamp.sec),
                                     int(value.header.stamp.nanosec)),
                                    scan_to_input(spec=tuner.meta.scan_spec,
+                                                 limits=ACCEPT_EVERY_SCAN,
                                                  **laserscan_fields(value)))
             elif message.topic == decisions:
                 learn(assembler.add_decision(Decision.from_json(value.data)))

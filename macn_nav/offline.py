@@ -18,7 +18,7 @@ import math
 from macn_nav.bags import BagReader
 from macn_nav.control import load_weights
 from macn_nav.events import Decision, DECISION_TOPIC, PayloadError
-from macn_nav.scan import laserscan_fields, scan_to_input, ScanError
+from macn_nav.scan import ACCEPT_EVERY_SCAN, laserscan_fields, scan_to_input, ScanError
 import numpy as np
 import torch
 
@@ -83,7 +83,9 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
             started = False
             continue
         try:
-            model_input = scan_to_input(spec=weights.spec, **laserscan_fields(scan))
+            # The policy decided on this scan, whatever its limits were: evaluate it too.
+            model_input = scan_to_input(spec=weights.spec, limits=ACCEPT_EVERY_SCAN,
+                                        **laserscan_fields(scan))
         except ScanError:
             unusable += 1
             continue

@@ -19,9 +19,11 @@ Reading classes (REP 117), per source beam:
 A bin with no source beam inside it takes the nearest source beam when that beam is within half a
 source increment of the bin (sparse scanners); bins outside the sensor's field of view are
 "no return". Unusable scans raise :class:`ScanError`; nothing else ever escapes. A scan is
-unusable when its geometry is, and also when it is too blind to trust (:class:`ScanHealth`): no
-reading inside the model's field of view, or more than ``max_invalid_share`` of those readings
-invalid, since the "no return" they become would show a dead lidar as open space.
+unusable when its geometry is, and also when it is too blind to trust (:class:`ScanHealth`,
+:class:`ScanLimits`): no reading inside the model's field of view; more than
+``max_invalid_share`` of those readings invalid, since the "no return" they become would show a
+dead lidar as open space; or more than ``max_too_close_share`` of them too close, since a covered
+window or a driver that reports every reading as 0 would show walls at the sensor all around.
 """
 
 from dataclasses import asdict, dataclass
@@ -51,9 +53,45 @@ most 13.7 % invalid; 0.5 accepts that with a factor 3.6 to spare and refuses a l
 its view or more (all NaN: a lost window, a dead or disconnected sensor).
 """
 
+MAX_TOO_CLOSE_SHARE = 0.5
+"""
+Default largest share of too-close readings (``-inf``, below ``range_min``) in the model's view.
+
+Measured on the same real logs: the SICK logs have no too-close reading; the Hokuyo URG-04LX bag
+(CCNY), whose driver reports its errors as 0 or codes below ``range_min``, has 5.4 % on average,
+13.0 % at the 99th percentile and 13.7 % in its worst scan. 0.5 accepts that with a factor 3.6 to
+spare and refuses a lidar that sees a wall at the sensor in half its view or more (all 0 or all
+``-inf``: a covered window, a driver fault), on which the robot would otherwise drive on.
+"""
+
 
 class ScanError(ValueError):
     """A scan that cannot be turned into model input; the message says what is wrong."""
+
+
+@dataclass(frozen=True)
+class ScanLimits:
+    """How blind a scan may be before :meth:`ScanHealth.refusal` refuses it; shares in [0, 1]."""
+
+    max_invalid_share: float = MAX_INVALID_SHARE
+    """Largest share of the readings inside the model's field of view that may be invalid."""
+
+    max_too_close_share: float = MAX_TOO_CLOSE_SHARE
+    """Largest share of the readings inside the model's field of view that may be too close."""
+
+    def __post_init__(self):
+        for name, share in asdict(self).items():
+            if not 0.0 <= share <= 1.0:
+                raise ScanError(f'{name} must be in [0, 1], got {share!r}')
+
+
+ACCEPT_EVERY_SCAN = ScanLimits(max_invalid_share=1.0, max_too_close_share=1.0)
+"""
+Limits for scans the policy already decided on (learner, learning from a bag, evaluating one).
+
+The policy may have run with any limits, so these refuse only what it refuses under all of them:
+a scan without one reading inside the model's view, or with only invalid readings there.
+"""
 
 
 @dataclass(frozen=True)
@@ -202,14 +240,19 @@ class ScanHealth(NamedTuple):
         """Share of :attr:`readings` that are too close; 0.0 when there is no reading."""
         return self.too_close / self.readings if self.readings else 0.0
 
-    def refusal(self, max_invalid_share: float = MAX_INVALID_SHARE) -> Optional[str]:
+    def refusal(self, limits: ScanLimits = ScanLimits()) -> Optional[str]:
         """Why the scan is too blind to drive on, or None when it can be trusted."""
         if not self.readings:
             return "no reading falls inside the model's field of view"
-        if self.invalid == self.readings or self.invalid_share > max_invalid_share:
+        if self.invalid == self.readings or self.invalid_share > limits.max_invalid_share:
             return (f'too many invalid readings: {self.invalid} of the {self.readings} inside the '
                     f"model's field of view ({self.invalid_share:.1%}) are NaN or negative, "
-                    f'more than max_invalid_share {max_invalid_share:g} allows')
+                    f'more than max_invalid_share {limits.max_invalid_share:g} allows')
+        if self.too_close_share > limits.max_too_close_share:
+            return (f'too many too-close readings: {self.too_close} of the {self.readings} inside '
+                    f"the model's field of view ({self.too_close_share:.1%}) are below range_min "
+                    f'or -inf, more than max_too_close_share {limits.max_too_close_share:g} '
+                    'allows')
         return None
 
 
@@ -279,7 +322,7 @@ def adapt_scan(ranges, angle_min, angle_increment, range_min, range_max,
 
 def scan_to_input(ranges, angle_min, angle_increment, range_min, range_max,
                   spec: ScanSpec = ScanSpec(), angle_max=None,
-                  max_invalid_share: float = MAX_INVALID_SHARE) -> np.ndarray:
+                  limits: ScanLimits = ScanLimits()) -> np.ndarray:
     """
     Resample one scan onto ``spec``'s bins and normalise it.
 
@@ -290,17 +333,15 @@ def scan_to_input(ranges, angle_min, angle_increment, range_min, range_max,
     :param range_max: the message's ``range_max`` in metres.
     :param spec: what the model expects.
     :param angle_max: the message's ``angle_max``; when given it must agree with the beam count.
-    :param max_invalid_share: largest share in ``[0, 1]`` of the readings inside the model's field
-        of view that may be invalid (see :data:`MAX_INVALID_SHARE`); a scan with no valid, no
-        return or too close reading there is refused whatever the share.
+    :param limits: how many of the readings inside the model's field of view may be invalid or
+        too close (see :data:`MAX_INVALID_SHARE`, :data:`MAX_TOO_CLOSE_SHARE`); a scan with no
+        valid, no return or too close reading there is refused whatever the limits.
     :returns: float32 array, shape ``(spec.beams,)``, every value finite and in ``[0, 1]``.
     :raises ScanError: for an unusable scan, with a message that says what is wrong.
     """
-    if not 0.0 <= max_invalid_share <= 1.0:
-        raise ScanError(f'max_invalid_share must be in [0, 1], got {max_invalid_share!r}')
     model_input, health = adapt_scan(ranges, angle_min, angle_increment, range_min, range_max,
                                      spec, angle_max)
-    refusal = health.refusal(max_invalid_share)
+    refusal = health.refusal(limits)
     if refusal is not None:
         raise ScanError(refusal)
     return model_input

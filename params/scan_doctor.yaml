@@ -7,5 +7,6 @@ scan_doctor:
     scan.range_min: 0.02    # m, [0, 10]
     scan.range_max: 5.6     # m, normalises to 1.0, [0.1, 100]
     scan.max_invalid_share: 0.5   # invalid share in the model's view that makes a scan UNUSABLE
+    scan.max_too_close_share: 0.5   # too-close share in the model's view that makes it UNUSABLE
     min_coverage: 0.9       # warn below this share of the model's view covered, [0, 1]
-    max_too_close_share: 0.02   # warn above this share of too-close readings in view, [0, 1]
+    warn_too_close_share: 0.02   # warn above this share of too-close readings in view, [0, 1]

@@ -169,8 +169,8 @@ def test_signals_leave_a_zero_twist_last(policy, ros_node, stop_signal):
     assert (last.linear.x, last.angular.z) == (0.0, 0.0)
 
 
-def set_parameter(ros_node, name, value):
-    client = ros_node.node.create_client(SetParameters, '/policy_node/set_parameters')
+def set_parameter(ros_node, name, value, node='policy_node'):
+    client = ros_node.node.create_client(SetParameters, f'/{node}/set_parameters')
     assert client.wait_for_service(timeout_sec=10.0)
     parameter_value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
     request = SetParameters.Request(parameters=[Parameter(name=name, value=parameter_value)])
@@ -233,9 +233,9 @@ def test_good_checkpoint_is_swapped_in(policy, ros_node, tmp_path):
     assert probe.decisions[-1].scan_stamp != probe.decisions[0].scan_stamp
 
 
-def stop_for_blind_scans(probe, ranges, geometry=None):
+def stop_for_blind_scans(probe, ranges, geometry=None, reason='too many invalid readings'):
     """
-    Stream scans of ``ranges`` until /diagnostics names why; assert the robot stops and stays.
+    Stream scans of ``ranges`` until /diagnostics names ``reason``; assert the robot stays stopped.
 
     Returns the status that named the reason. Commands arrive in order on one reliable topic, so
     from the first zero Twist of this phase on, every command must be zero.
@@ -248,7 +248,7 @@ def stop_for_blind_scans(probe, ranges, geometry=None):
         return scan
 
     def reason_reported():
-        return any('too many invalid readings' in status.message for status in probe.health)
+        return any(reason in status.message for status in probe.health)
 
     first = len(probe.commands)
     probe.health.clear()
@@ -268,10 +268,9 @@ def stop_for_blind_scans(probe, ranges, geometry=None):
     assert all(zero(twist) for twist in after_stop), 'the robot moved again on blind scans'
     assert not stamps & {decision.scan_stamp for decision in probe.decisions}, (
         'the policy decided on a blind scan')
-    status = next(s for s in probe.health if 'too many invalid readings' in s.message)
+    status = next(s for s in probe.health if reason in s.message)
     assert status.level == DiagnosticStatus.ERROR
-    assert status.message.startswith('watchdog: no valid scan; the last was refused: too many '
-                                     'invalid readings')
+    assert status.message.startswith(f'watchdog: no valid scan; the last was refused: {reason}')
     assert {value.key: value.value for value in status.values}['scan_refused'] in status.message
     return status
 
@@ -289,6 +288,20 @@ def test_a_blind_lidar_stops_the_robot_and_diagnostics_say_why(policy, ros_node)
     policy.wait_for_line(r'dropped unusable scan: too many invalid readings', timeout=5.0)
     policy.wait_for_line(r'stopping \(the last was refused: too many invalid', timeout=5.0)
     probe.wait_driving()  # a lidar that recovers drives again
+
+
+def test_a_lidar_reporting_every_reading_too_close_stops_the_robot(policy, ros_node):
+    # All zero: a covered window, or a Hokuyo driver reporting an error for every beam.
+    probe = Probe(ros_node)
+    probe.wait_driving()
+    status = stop_for_blind_scans(probe, [0.0] * SPEC.beams,
+                                  reason='too many too-close readings')
+    assert '100 of the 100 inside the model' in status.message
+    assert 'more than max_too_close_share 0.5 allows' in status.message
+    policy.wait_for_line(r'dropped unusable scan: too many too-close readings', timeout=5.0)
+    refused = set_parameter(ros_node, 'scan.max_too_close_share', 1.0)
+    assert not refused.successful and 'start-up' in refused.reason
+    probe.wait_driving()
 
 
 def test_real_hokuyo_scans_drive_until_the_lidar_goes_blind(policy, ros_node, shared_dir):

@@ -196,13 +196,14 @@ def test_arbitrary_scans_give_finite_input_or_scan_error(ranges, angle_min, angl
        data=st.data())
 def test_plausible_scans_facing_ahead_are_always_usable(count, fov, clockwise, ahead_at, data):
     # The scan spans straight ahead (at ahead_at of its span), so at least half of its readings lie
-    # inside the model's 240 degrees; with at most an eighth of all readings invalid, at most a
-    # quarter of those inside are, well under the default limit.
+    # inside the model's 240 degrees; with at most an eighth of all readings invalid and an eighth
+    # too close, at most a quarter of those inside are either, well under the default limits.
     increment = fov / max(count - 1, 1) * (-1 if clockwise else 1)
-    ranges = data.draw(st.lists(st.one_of(st.floats(0.0, 40.0), st.sampled_from(
-        [math.inf, -math.inf])), min_size=count, max_size=count))
-    for index in data.draw(st.lists(st.integers(0, count - 1), max_size=count // 8)):
-        ranges[index] = data.draw(st.sampled_from([math.nan, -1.0]))
+    ranges = data.draw(st.lists(st.one_of(st.floats(0.05, 40.0), st.just(math.inf)),
+                                min_size=count, max_size=count))
+    for blind in ([0.0, 0.01, -math.inf], [math.nan, -1.0]):
+        for index in data.draw(st.lists(st.integers(0, count - 1), max_size=count // 8)):
+            ranges[index] = data.draw(st.sampled_from(blind))
     out = scan_to_input(ranges, -ahead_at * (count - 1) * increment, increment, 0.05, 30.0, SPEC)
     assert out.shape == (SPEC.beams,)
     assert np.all(np.isfinite(out)) and np.all((out >= 0.0) & (out <= 1.0))

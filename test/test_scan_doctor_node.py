@@ -7,7 +7,8 @@ import numpy as np
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 
-from test_scan_real_logs import carmen_scans, hokuyo_scans  # noqa: I100 - test helper module
+from test_policy_node import set_parameter  # noqa: I100 - test helper module
+from test_scan_real_logs import carmen_scans, hokuyo_scans
 
 DOCTOR = [sys.executable, '-m', 'macn_nav.nodes.scan_doctor', '--ros-args',
           '-p', 'report_period:=0.3']
@@ -59,6 +60,18 @@ def test_blind_scan_is_unusable_with_the_reason(launch, ros_node):
     publish_until(ros_node, doctor, scan,
                   r'UNUSABLE scan \(360 beams.*too many invalid readings: 240 of the 240 inside '
                   r"the model's field of view \(100\.0%\)")
+
+
+def test_a_lidar_reporting_every_reading_too_close_is_unusable_with_the_reason(launch, ros_node):
+    doctor = launch(DOCTOR, name='scan_doctor')
+    scan = make_scan()
+    scan.ranges = [0.0] * 360  # below range_min: a covered window, a driver reporting errors as 0
+    publish_until(ros_node, doctor, scan,
+                  r'UNUSABLE scan \(360 beams.*too many too-close readings: 240 of the 240 '
+                  r"inside the model's field of view \(100\.0%\)")
+    # It reads its parameters once: a change at runtime is refused, not silently ignored.
+    refused = set_parameter(ros_node, 'scan.max_too_close_share', 1.0, node='scan_doctor')
+    assert not refused.successful and 'start-up' in refused.reason
 
 
 def real_scan(ranges, angle_min, angle_increment, range_min, range_max, **_):

@@ -2,8 +2,8 @@
 
 import math
 
-from macn_nav.scan import adapt_scan, classify_readings, MAX_INVALID_SHARE, scan_to_input
-from macn_nav.scan import ScanSpec
+from macn_nav.scan import adapt_scan, classify_readings, MAX_INVALID_SHARE, MAX_TOO_CLOSE_SHARE
+from macn_nav.scan import scan_to_input, ScanSpec
 import numpy as np
 import pytest
 
@@ -70,8 +70,17 @@ def test_the_hokuyo_errors_as_nan_would_still_be_usable_with_margin(shared_dir):
     assert 0.13 < worst < MAX_INVALID_SHARE / 3.5
 
 
-def test_a_real_scan_whose_lidar_goes_blind_is_refused(shared_dir):
+def test_the_hokuyo_too_close_errors_stay_far_below_the_limit(shared_dir):
+    # The same errors as they are recorded, too close: the default refuses none of the scans.
+    shares = [adapt_scan(spec=SPEC, **scan)[1].too_close_share
+              for scan in hokuyo_scans(shared_dir)]
+    assert 0.05 < np.mean(shares) < 0.06 and 0.13 < max(shares) < MAX_TOO_CLOSE_SHARE / 3.5
+
+
+@pytest.mark.parametrize('blind, reason', [(math.nan, 'invalid'), (0.0, 'too-close'),
+                                           (-math.inf, 'too-close')])
+def test_a_real_scan_whose_lidar_goes_blind_is_refused(shared_dir, blind, reason):
     scan = hokuyo_scans(shared_dir)[0]
-    scan['ranges'][:] = math.nan
+    scan['ranges'][:] = blind
     _, health = adapt_scan(spec=SPEC, **scan)
-    assert health.refusal() is not None and health.invalid == 681
+    assert f'too many {reason} readings: 681 of the 681' in health.refusal()

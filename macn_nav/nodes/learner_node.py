@@ -30,7 +30,7 @@ from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, 
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import latched_qos
 from macn_nav.rl.config import A2CConfig
-from macn_nav.scan import ScanError
+from macn_nav.scan import ACCEPT_EVERY_SCAN, ScanError
 from macn_nav.weights import default_checkpoint
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -126,8 +126,8 @@ class LearnerNode(Node):
 
     def on_scan(self, scan):
         try:
-            # Keep every scan the policy may have decided on, whatever its max_invalid_share.
-            model_input = scan_message_to_input(scan, self.spec, max_invalid_share=1.0)
+            # Keep every scan the policy may have decided on, whatever its scan limits.
+            model_input = scan_message_to_input(scan, self.spec, ACCEPT_EVERY_SCAN)
         except ScanError:
             return  # the policy drops it too, so no decision can name it
         self.assembler.add_scan((int(scan.header.stamp.sec), int(scan.header.stamp.nanosec)),

@@ -3,7 +3,7 @@
 from geometry_msgs.msg import Twist
 from macn_nav.actions import ActionSet
 from macn_nav.events import PayloadError
-from macn_nav.scan import laserscan_fields, MAX_INVALID_SHARE, scan_to_input, ScanSpec
+from macn_nav.scan import laserscan_fields, scan_to_input, ScanLimits, ScanSpec
 
 
 def twist_for_action(action_set: ActionSet, index: int) -> Twist:
@@ -25,10 +25,9 @@ def zero_twist() -> Twist:
     return Twist()
 
 
-def scan_message_to_input(scan, spec: ScanSpec, max_invalid_share: float = MAX_INVALID_SHARE):
+def scan_message_to_input(scan, spec: ScanSpec, limits: ScanLimits):
     """Turn a ``sensor_msgs/LaserScan`` into model input (``ScanError`` when unusable)."""
-    return scan_to_input(spec=spec, max_invalid_share=max_invalid_share,
-                         **laserscan_fields(scan))
+    return scan_to_input(spec=spec, limits=limits, **laserscan_fields(scan))
 
 
 def parse_payload(node, payload_type, message, what, **log_options):

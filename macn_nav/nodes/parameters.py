@@ -2,7 +2,7 @@
 
 import math
 
-from macn_nav.scan import MAX_INVALID_SHARE, ScanSpec
+from macn_nav.scan import MAX_INVALID_SHARE, MAX_TOO_CLOSE_SHARE, ScanLimits, ScanSpec
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 
@@ -52,13 +52,28 @@ def declare_scan_spec(node, default: ScanSpec = ScanSpec()) -> ScanSpec:
     )
 
 
-def declare_max_invalid_share(node) -> float:
-    """Declare ``scan.max_invalid_share``, beyond which a scan counts as blind; returns it."""
-    return declare_float(
-        node, 'scan.max_invalid_share', MAX_INVALID_SHARE, 0.0, 1.0,
-        'Largest share of the readings inside the model field of view that may be invalid (NaN '
-        'or negative) before a scan is refused as blind. Default 0.5: real Hokuyo and SICK logs '
-        'show at most 13.7 %, even counting Hokuyo error codes as invalid (macn_nav.scan)')
+def declare_scan_limits(node) -> ScanLimits:
+    """Declare ``scan.max_invalid_share`` and ``scan.max_too_close_share``; returns the limits."""
+    return ScanLimits(
+        max_invalid_share=declare_float(
+            node, 'scan.max_invalid_share', MAX_INVALID_SHARE, 0.0, 1.0,
+            'Largest share of the readings inside the model field of view that may be invalid '
+            '(NaN or negative) before a scan is refused as blind. Default 0.5: real Hokuyo and '
+            'SICK logs show at most 13.7 %, even counting Hokuyo error codes as invalid '
+            '(macn_nav.scan)'),
+        max_too_close_share=declare_float(
+            node, 'scan.max_too_close_share', MAX_TOO_CLOSE_SHARE, 0.0, 1.0,
+            'Largest share of the readings inside the model field of view that may be too close '
+            '(below range_min or -inf) before a scan is refused as blind (a covered window, a '
+            'driver reporting every reading as 0). Default 0.5: real SICK logs show none, a '
+            'Hokuyo URG passing its errors through as 0 at most 13.7 % (macn_nav.scan)'),
+    )
+
+
+def start_up_only(parameters) -> SetParametersResult:
+    """``on_set_parameters`` guard of a node that reads its parameters once: refuse changes."""
+    names = sorted(parameter.name for parameter in parameters)
+    return SetParametersResult(successful=False, reason=f'{names} can only be set at start-up')
 
 
 def reject_non_finite(parameters) -> SetParametersResult:

@@ -8,8 +8,8 @@ With ``control_mode: scan`` it decides as each scan arrives instead (lowest late
 It stops the robot (zero Twist, repeated every period) when:
 
 * no valid scan arrived for ``watchdog_timeout`` s (the watchdog), until scans return; a blind
-  scan (too many invalid readings, :func:`~macn_nav.scan.scan_to_input`) is not valid, and
-  ``/diagnostics`` names why the last scan was refused;
+  scan (too many invalid or too-close readings, :class:`~macn_nav.scan.ScanLimits`) is not
+  valid, and ``/diagnostics`` names why the last scan was refused;
 * the model's output is not finite;
 * an episode ended (``macn/episode`` goal / collision / timeout), until the next start;
 * the process is asked to stop (SIGINT / SIGTERM): a final zero Twist goes out before exit.
@@ -35,8 +35,7 @@ from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEve
                              WEIGHTS_TOPIC, WeightsUpdate)
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input, twist_for_action
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
-from macn_nav.nodes.parameters import declare_max_invalid_share, declare_scan_spec
-from macn_nav.nodes.parameters import reject_non_finite
+from macn_nav.nodes.parameters import declare_scan_limits, declare_scan_spec, reject_non_finite
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import command_qos, latched_qos
 from macn_nav.scan import ScanError
@@ -81,7 +80,7 @@ class PolicyNode(Node):
             raise ValueError(f'scan.beams {spec.beams} differs from the {weights.spec.beams} '
                              'of the checkpoint')
         self.spec = spec
-        self.max_invalid_share = declare_max_invalid_share(self)
+        self.scan_limits = declare_scan_limits(self)
         torch.set_num_threads(declare_int(self, 'torch_threads', 1, 1, 16,
                                           'Threads torch may use for one forward pass'))
         greedy = declare_bool(self, 'greedy', False,
@@ -166,7 +165,7 @@ class PolicyNode(Node):
 
     def on_scan(self, scan):
         try:
-            model_input = scan_message_to_input(scan, self.spec, self.max_invalid_share)
+            model_input = scan_message_to_input(scan, self.spec, self.scan_limits)
         except ScanError as error:
             self.refusal = str(error)
             self.log_scan_error(self.refusal)
