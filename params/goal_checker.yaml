@@ -2,7 +2,7 @@
 goal_checker:
   ros__parameters:
     pose_source: pose        # 'pose' (geometry_msgs/PoseStamped, motion capture) or 'odometry'
-    world: ''                # a simulator world name takes its goal region; '' uses goal.*
+    world: ''                # circuit, circuit2, levine_world, map:<yaml>: its goal; '': goal.*
     goal.type: circle        # 'circle' (goal.x, goal.y, goal.radius) or 'rect' (goal.x_min ...)
     goal.x: 0.0              # m, [-1e4, 1e4]
     goal.y: 0.0              # m, [-1e4, 1e4]

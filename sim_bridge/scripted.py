@@ -13,6 +13,7 @@ from typing import NamedTuple, Optional, Tuple
 
 from macn_nav.actions import ActionSet
 from macn_nav.scan import ScanSpec
+from macn_nav.tasks import TASKS
 import numpy as np
 
 
@@ -146,9 +147,9 @@ class PathTeacher:
 
     It sees what the learner cannot (the pose, and whether the blocker is in the world) and is
     meant only to label states for imitation: its actions follow the expert path of the
-    episode (:data:`TEACHER_PATHS`), so a learner that imitates it has to infer from its scans
-    (and memory) what the teacher knew. Pure pursuit: steer towards the path point
-    ``lookahead`` metres beyond the robot's progress along the path, with the rate
+    episode (:attr:`macn_nav.tasks.WorldTask.teacher_paths`), so a learner that imitates it has
+    to infer from its scans (and memory) what the teacher knew. Pure pursuit: steer towards the
+    path point ``lookahead`` metres beyond the robot's progress along the path, with the rate
     ``v * 2 sin(alpha) / lookahead`` (alpha: bearing of that point), rounded to the nearest
     action. Progress only moves forward, so paths may double back (a U-turn).
     """
@@ -179,16 +180,8 @@ class PathTeacher:
         return self.action_set.nearest(self.action_set.forward_speed, rate)
 
 
-TEACHER_PATHS = {
-    'circuit': ((0.7, 1.5), (0.7, 5.0), (5.0, 5.0)),
-    # Blocked: the same as unblocked until the bookshelf shows in several beams (from y ~ 1.65:
-    # the pursuit looks 0.4 m ahead of the first bend), then a right swing, a left U-turn in
-    # the north-west corner and the long way round (south, east, north).
-    'circuit2': {False: ((0.65, 0.6), (0.65, 2.5), (3.8, 2.5)),
-                 True: ((0.65, 0.6), (0.65, 2.05), (0.95, 2.35), (0.65, 2.65), (0.4, 2.3),
-                        (0.45, 0.5), (3.8, 0.5), (3.8, 2.5))},
-    # Past the chair on its south side and the trash can on its north side.
-    'levine_world': ((5.0, 6.9), (6.3, 6.85), (7.0, 6.65), (7.8, 6.8), (8.6, 7.1),
-                     (9.6, 7.0), (10.9, 7.0), (10.9, 9.3)),
-}
-"""Expert paths of :class:`PathTeacher` per world (keyed by blocker presence where it matters)."""
+TEACHER_PATHS = {name: task.teacher_paths for name, task in TASKS.items()}
+"""
+Expert paths of :class:`PathTeacher` per world and blocker presence, for the importers that take
+them from here: each task's :attr:`~macn_nav.tasks.WorldTask.teacher_paths`.
+"""

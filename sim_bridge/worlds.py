@@ -5,56 +5,24 @@ All worlds are sized for the paper's task: the robot always drives forward at 0.
 episode ends after 500 steps of 0.1 s, i.e. at most 10 m of travel. Each world's docstring in
 :data:`WORLDS` states the path length from the fixed start to the goal; randomised starts are
 drawn from a segment of the start corridor (position along it, a lateral offset and a heading
-jitter) and keep that path under ~8 m.
+jitter) and keep that path under ~8 m. The built-in worlds' tasks (goal, starts, route) are
+:data:`macn_nav.tasks.TASKS`; this module adds their walls and obstacles.
 
 Walls are 0.15 m thick (the gym-gazebo circuits'); coordinates are the inner faces' positions.
 """
 
 from dataclasses import dataclass
-import math
 from typing import Optional, Tuple
 
+from macn_nav.goal import as_region, goal_reached, GoalError, GoalRegion, inside, region_bounds
+from macn_nav.robot import ScarabConfig
+from macn_nav.tasks import MAP_PREFIX, StartRegion, TASKS, Waypoints
 import numpy as np
 from sim_bridge.geometry import as_pose, Box, Pose, SimError, solid, wall
-from sim_bridge.goal import as_region, CircleRegion, goal_reached, GoalRegion, inside
-from sim_bridge.goal import region_bounds
 from sim_bridge.map_loader import cell_centre, clear_of, footprint_cells, map_boxes
 from sim_bridge.map_loader import map_corners, MapInfo, obstacle_mask
-from sim_bridge.robot import ScarabConfig
 
-MAP_PREFIX = 'map:'
 T = 0.075  # half a wall thickness: a wall's centre line sits this far behind its inner face
-
-
-@dataclass(frozen=True)
-class StartRegion:
-    """Where randomised starts are drawn: a corridor centre-line segment, heading along it."""
-
-    x0: float
-    """Segment start x in metres."""
-
-    y0: float
-    """Segment start y in metres."""
-
-    x1: float
-    """Segment end x in metres; the nominal heading points from (x0, y0) to (x1, y1)."""
-
-    y1: float
-    """Segment end y in metres."""
-
-    lateral: float = 0.2
-    """Largest sideways offset from the segment in metres (uniform)."""
-
-    heading_jitter: float = 0.3
-    """Largest heading deviation from the segment direction in radians (uniform)."""
-
-    def sample(self, rng) -> Pose:
-        """One start pose drawn with the numpy generator ``rng``."""
-        along, side, turn = rng.uniform(0.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)
-        heading = math.atan2(self.y1 - self.y0, self.x1 - self.x0)
-        x = self.x0 + along * (self.x1 - self.x0) - math.sin(heading) * side * self.lateral
-        y = self.y0 + along * (self.y1 - self.y0) + math.cos(heading) * side * self.lateral
-        return Pose(x, y, heading + turn * self.heading_jitter)
 
 
 @dataclass(frozen=True)
@@ -74,9 +42,7 @@ class WorldSpec:
     """The fixed start pose."""
 
     goal_reward: float
-    """
-    Reward for reaching the goal (paper §V: 500 on circuit and levine_world, 1000 on
-    circuit2)."""
+    """Reward for reaching the goal (:attr:`macn_nav.tasks.WorldTask.goal_reward`)."""
 
     start_region: Optional[StartRegion] = None
     """Where randomised starts come from; ``None``: the world has only its fixed start."""
@@ -87,9 +53,17 @@ class WorldSpec:
     blocker_probability: float = 0.0
     """Probability that ``blocker`` is present in an episode (circuit2: 0.4, paper §V)."""
 
-    route: Tuple[Tuple[float, float], ...] = ()
-    """Centre-line waypoints ``(x, y)`` from the start to the goal; training can start episodes
-    anywhere along it (``macn_train``'s ``route_start_fraction``). Empty: no route known."""
+    route: Waypoints = ()
+    """Centre line from the start to the goal (:attr:`macn_nav.tasks.WorldTask.route`); empty
+    for map worlds."""
+
+
+def _built_in(name, walls, blocker=(), blocker_probability=0.0) -> WorldSpec:
+    """Build world ``name``: ``walls`` (and a ``blocker``) around its task in :data:`TASKS`."""
+    task = TASKS[name]
+    return WorldSpec(name=name, walls=walls, goal=task.goal, start=Pose(*task.start),
+                     goal_reward=task.goal_reward, start_region=task.start_region,
+                     blocker=blocker, blocker_probability=blocker_probability, route=task.route)
 
 
 def _ring(x_max, y_max, island):
@@ -109,11 +83,7 @@ def circuit() -> WorldSpec:
     horizon. Randomised starts: west corridor, y in [1.5, 3.0], path at most 7.3 m; route
     starts anywhere on the path (west then north corridor centre line).
     """
-    return WorldSpec(
-        name='circuit', walls=_ring(5.7, 5.7, solid(1.4, 1.4, 4.3, 4.3)),
-        goal=CircleRegion(5.0, 5.0, 0.5), start=Pose(0.7, 2.85, math.pi / 2), goal_reward=500.0,
-        start_region=StartRegion(0.7, 1.5, 0.7, 3.0, lateral=0.25, heading_jitter=0.3),
-        route=((0.7, 1.5), (0.7, 5.0), (5.0, 5.0)))
+    return _built_in('circuit', _ring(5.7, 5.7, solid(1.4, 1.4, 4.3, 4.3)))
 
 
 def circuit2() -> WorldSpec:
@@ -134,13 +104,8 @@ def circuit2() -> WorldSpec:
     would take ~25 m, which a 0.2 m/s robot cannot drive in 500 steps (10 m). This world keeps
     its idea (a loop, a blocked short route, backtracking) at under half its size.
     """
-    return WorldSpec(
-        name='circuit2', walls=_ring(4.3, 3.0, solid(1.3, 1.0, 3.3, 2.0)),
-        goal=CircleRegion(3.8, 2.5, 0.4), start=Pose(0.65, 1.25, math.pi / 2),
-        goal_reward=1000.0,
-        start_region=StartRegion(0.65, 0.6, 0.65, 1.25, lateral=0.05, heading_jitter=0.2),
-        blocker=(solid(2.3, 2.0, 2.65, 3.0),), blocker_probability=0.4,
-        route=((0.65, 0.6), (0.65, 2.5), (3.8, 2.5)))
+    return _built_in('circuit2', _ring(4.3, 3.0, solid(1.3, 1.0, 3.3, 2.0)),
+                     blocker=(solid(2.3, 2.0, 2.65, 3.0),), blocker_probability=0.4)
 
 
 def _furniture(x, y, size):
@@ -175,11 +140,7 @@ def levine_world() -> WorldSpec:
         (17.0, 9.0, CHAIR), (19.0, 10.5, CHAIR), (18.5, 8.6, CHAIR), (14.0, 7.45, TRASH_CAN),
         (3.45, 9.5, TRASH_CAN), (2.35, 3.0, CHAIR), (10.4, 2.5, CHAIR), (6.5, 12.3, CHAIR),
         (20.5, 6.4, TRASH_CAN)))
-    return WorldSpec(
-        name='levine_world', walls=outer + rooms + furniture, goal=CircleRegion(10.9, 9.3, 0.6),
-        start=Pose(5.5, 6.9, 0.0), goal_reward=500.0,
-        start_region=StartRegion(5.0, 6.9, 6.5, 6.9, lateral=0.3, heading_jitter=0.3),
-        route=((5.0, 6.9), (10.9, 6.9), (10.9, 9.3)))
+    return _built_in('levine_world', outer + rooms + furniture)
 
 
 WORLDS = {'circuit': circuit, 'circuit2': circuit2, 'levine_world': levine_world}
@@ -206,7 +167,11 @@ def map_world(path, start=None, goal=None, goal_reward: float = 500.0,
     if goal is None:
         raise SimError(f'map world {path} needs a goal: pass goal=(x, y, radius) or a region, '
                        "or add 'goal: [x, y, radius]' to the YAML")
-    start, goal = as_pose(start, 'start'), as_region(goal)
+    start = as_pose(start, 'start')
+    try:
+        goal = as_region(goal)
+    except GoalError as error:
+        raise SimError(str(error)) from error
     _check_task(info, obstacle_mask(grid, info, unknown_is_obstacle), start, goal, robot)
     return WorldSpec(name=f'{MAP_PREFIX}{path}', walls=tuple(boxes), goal=goal, start=start,
                      goal_reward=float(goal_reward))

@@ -3,10 +3,11 @@
 import math
 
 from macn_nav.actions import ActionSet
+from macn_nav.tasks import TASKS
 import numpy as np
 import pytest
 from sim_bridge.env import ScarabNavEnv
-from sim_bridge.scripted import PathTeacher, TEACHER_PATHS
+from sim_bridge.scripted import PathTeacher
 
 
 def drive(teacher, env, seed, blocker=None):
@@ -23,7 +24,7 @@ def drive(teacher, env, seed, blocker=None):
                                             ('circuit2', False), ('circuit2', True)])
 def test_the_teacher_reaches_the_goal_from_random_starts(world, blocker):
     env = ScarabNavEnv(world, random_start=True)
-    teacher = PathTeacher(TEACHER_PATHS[world])
+    teacher = PathTeacher(TASKS[world].teacher_paths)
     outcomes = [drive(teacher, env, seed, blocker) for seed in range(3)]
     env.close()
     assert [info['outcome'] for info in outcomes] == ['goal'] * 3, outcomes
@@ -58,7 +59,7 @@ def test_progress_only_moves_forward_so_a_doubled_back_path_is_followed_out_and_
 
 
 def test_blocked_and_free_paths_agree_until_the_bookshelf_is_in_view():
-    free, blocked = (np.asarray(TEACHER_PATHS['circuit2'][key]) for key in (False, True))
+    free, blocked = (np.asarray(TASKS['circuit2'].teacher_paths[key]) for key in (False, True))
     assert np.array_equal(free[0], blocked[0])
     # Both run straight north up the west hallway to y = 2.05; the shelf shows in a beam from
     # y ~ 1.5 and in four from ~ 1.7, and the pursuit turns 0.4 m before the bend.

@@ -2,14 +2,13 @@
 
 import gymnasium as gym
 from gymnasium.utils.env_checker import check_env
+from macn_nav.goal import goal_reached
 import numpy as np
 import pytest
 import sim_bridge
 from sim_bridge.env import ScarabNavEnv, VectorScarabEnv
 from sim_bridge.episodes import EpisodeBatch
 from sim_bridge.geometry import SimError
-from sim_bridge.goal import CircleRegion, goal_reached, inside, RectRegion, region_from_dict
-from sim_bridge.goal import region_to_dict
 from sim_bridge.randomization import get_randomization, Randomization
 from sim_bridge.render import save_png
 from sim_bridge.scripted import DEMOS, run_demo
@@ -176,20 +175,6 @@ def test_bad_input_raises_sim_error():
         ScarabNavEnv('moon')
     with pytest.raises(SimError, match='unknown reset options'):
         env.reset(options={'goal': 1})
-
-
-def test_goal_regions_and_their_dict_form():
-    circle, rect = CircleRegion(1.0, 2.0, 0.5), RectRegion(0.0, 0.0, 2.0, 1.0)
-    assert goal_reached((1.0, 2.5, 3.0), circle) and not goal_reached((1.0, 2.51, 0.0), circle)
-    assert goal_reached((2.0, 1.0), rect) and not goal_reached((2.01, 0.5), rect)
-    xs, ys = np.array([1.0, 1.6]), np.array([2.0, 2.0])
-    assert inside(xs, ys, circle).tolist() == [True, False]
-    for region in (circle, rect):
-        assert region_from_dict(region_to_dict(region)) == region
-    with pytest.raises(SimError):
-        region_from_dict({'type': 'circle', 'x': 0, 'y': 0, 'radius': -1})
-    with pytest.raises(SimError):
-        region_from_dict({'type': 'polygon'})
 
 
 def test_render_draws_the_trajectory(tmp_path):

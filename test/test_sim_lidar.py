@@ -2,11 +2,11 @@
 
 import math
 
+from macn_nav.goal import CircleRegion
 from macn_nav.scan import scan_to_input, ScanSpec
 import numpy as np
 import pytest
 from sim_bridge.geometry import Pose, wall
-from sim_bridge.goal import CircleRegion
 from sim_bridge.lidar import normalise_ranges
 from sim_bridge.simulator import BulletWorld
 from sim_bridge.worlds import get_world, WorldSpec

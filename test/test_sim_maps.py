@@ -8,15 +8,15 @@ cell at the start, a goal with no room for the robot, a start inside the goal.
 import math
 from pathlib import Path
 
+from macn_nav.goal import CircleRegion, RectRegion
+from macn_nav.robot import ScarabConfig
 import numpy as np
 from PIL import Image
 import pytest
 from sim_bridge.env import ScarabNavEnv
 from sim_bridge.geometry import Box, Pose, SimError
-from sim_bridge.goal import CircleRegion, RectRegion
 from sim_bridge.map_loader import (cell_centre, footprint_cells, map_boxes, merge_cells,
                                    obstacle_mask, occupancy_grid, read_map_yaml, world_to_cell)
-from sim_bridge.robot import ScarabConfig
 from sim_bridge.simulator import BulletWorld
 from sim_bridge.worlds import get_world, WorldSpec
 

@@ -5,8 +5,10 @@ The pose (motion capture ``geometry_msgs/PoseStamped`` or ``nav_msgs/Odometry``)
 decide whether the goal region is reached; it never reaches the policy. Each control step (a
 timer at ``step_rate`` on ROS time, so sim time under ``use_sim_time``) it checks, in this
 order: collision (nearest scan reading below ``collision_range``), goal
-(:func:`sim_bridge.goal.goal_reached`), timeout (``max_steps`` steps), and publishes an
-:class:`~macn_nav.events.EpisodeEvent` on ``macn/episode``.
+(:func:`macn_nav.goal.goal_reached`), timeout (``max_steps`` steps), and publishes an
+:class:`~macn_nav.events.EpisodeEvent` on ``macn/episode``. The goal region comes from the
+``goal.*`` parameters, or from a world's task (:func:`macn_nav.tasks.world_goal`: a built-in
+world, or a map YAML's ``goal`` key) without the simulator.
 
 A new episode starts when ``~/start_episode`` (``std_srvs/Trigger``) is called, by an operator
 after placing the robot, or by itself when ``auto_start`` is set: then it first waits for a
@@ -18,19 +20,19 @@ import math
 
 from geometry_msgs.msg import PoseStamped
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent
+from macn_nav.goal import CircleRegion, goal_reached, RectRegion, validate_region
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
 from macn_nav.nodes.parameters import reject_non_finite
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import latched_qos
+from macn_nav.robot import ScarabConfig
 from macn_nav.scan import classify_readings
+from macn_nav.tasks import world_goal
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
-from sim_bridge.goal import CircleRegion, goal_reached, RectRegion, validate_region
-from sim_bridge.robot import ScarabConfig
-from sim_bridge.worlds import get_world
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -102,14 +104,15 @@ class GoalChecker(Node):
                                f'{self.pose_source}, timeout {self.max_steps} steps')
 
     def _declare_region(self):
-        world = declare_text(self, 'world', '', 'Take the goal region of this simulator '
-                             'world (circuit, circuit2, levine_world); empty: goal.* parameters')
+        world = declare_text(self, 'world', '', 'Take the goal region of this world '
+                             '(circuit, circuit2, levine_world, or map:<yaml> with a goal key); '
+                             'empty: goal.* parameters')
         kind = declare_text(self, 'goal.type', 'circle',
                             'Goal region shape: circle (goal.x, goal.y, goal.radius) or rect '
                             '(goal.x_min, goal.y_min, goal.x_max, goal.y_max)',
                             ('circle', 'rect'))
         if world:
-            return get_world(world).goal
+            return world_goal(world)
         if kind == 'circle':
             return validate_region(CircleRegion(
                 declare_float(self, 'goal.x', 0.0, -1e4, 1e4, 'Goal centre x in metres'),

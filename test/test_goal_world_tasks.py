@@ -1,0 +1,85 @@
+"""The world task data of the core: one home for goals, starts, routes and teacher paths."""
+
+import math
+
+from macn_nav.goal import CircleRegion, goal_reached, GoalError, RectRegion
+from macn_nav.tasks import StartRegion, TASKS, world_goal
+import numpy as np
+import pytest
+from sim_bridge.scripted import TEACHER_PATHS
+from sim_bridge.worlds import get_world, WORLDS
+
+
+@pytest.mark.parametrize('name', sorted(TASKS))
+def test_the_simulator_worlds_take_their_task_from_the_core(name):
+    task, world = TASKS[name], get_world(name)
+    assert (world.goal, tuple(world.start), world.goal_reward, world.start_region,
+            world.route) == (task.goal, task.start, task.goal_reward, task.start_region,
+                             task.route)
+    assert TEACHER_PATHS[name] == task.teacher_paths
+    assert world_goal(name) == task.goal
+
+
+def test_every_built_in_world_has_a_task_and_no_task_lacks_a_world():
+    assert set(TASKS) == set(WORLDS)
+
+
+@pytest.mark.parametrize('name', sorted(TASKS))
+def test_routes_and_teacher_paths_run_from_the_start_corridor_into_the_goal(name):
+    task = TASKS[name]
+    region = task.start_region
+    for path in (task.route, *task.teacher_paths.values()):
+        assert path[0] == (region.x0, region.y0)
+        assert goal_reached(path[-1], task.goal)
+        assert not any(goal_reached(point, task.goal) for point in path[:-1])
+    assert not goal_reached(task.start, task.goal)
+
+
+def test_one_route_per_world_and_the_teacher_paths_that_leave_it():
+    circuit, circuit2, levine = (TASKS[name] for name in ('circuit', 'circuit2', 'levine_world'))
+    assert circuit.teacher_paths == {False: circuit.route, True: circuit.route}
+    assert circuit2.teacher_paths[False] == circuit2.route
+    assert circuit2.teacher_paths[True] == circuit2.blocked_route != circuit2.route
+    # levine_world's teacher weaves past a chair and a trash can that the centre line ignores.
+    assert levine.teacher_paths == {False: levine.teacher_route, True: levine.teacher_route}
+    assert levine.teacher_route[0] == levine.route[0]
+    assert levine.teacher_route[-1] == levine.route[-1]
+
+
+def test_start_region_samples_lie_on_the_segment_within_the_offsets():
+    region = StartRegion(1.0, 2.0, 1.0, 4.0, lateral=0.25, heading_jitter=0.3)
+    rng = np.random.default_rng(0)
+    poses = np.array([region.sample(rng) for _ in range(2000)])
+    assert poses[:, 0].min() >= 0.75 and poses[:, 0].max() <= 1.25
+    assert poses[:, 1].min() >= 2.0 and poses[:, 1].max() <= 4.0
+    assert np.abs(poses[:, 2] - math.pi / 2).max() <= 0.3
+    assert np.ptp(poses, axis=0).min() > 0.2  # they do spread over the whole region
+
+
+def test_a_map_world_goal_is_read_from_its_yaml_alone(tmp_path):
+    path = tmp_path / 'room.yaml'
+    # No image and no start: the goal checker needs neither, only the goal key.
+    path.write_text('image: missing.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n'
+                    'goal: [3.0, 1.0, 0.3]\n')
+    assert world_goal(f'map:{path}') == CircleRegion(3.0, 1.0, 0.3)
+    assert isinstance(world_goal('circuit'), (CircleRegion, RectRegion))
+
+
+@pytest.mark.parametrize('text, message', [
+    (None, 'cannot read map YAML'),
+    ('image: a.pgm\n', "no 'goal"),
+    ('goal: [1.0, 2.0]\n', 'three numbers'),
+    ('goal: [1.0, 2.0, 0.0]\n', 'radius > 0'),
+    ('goal: [1.0, 2.0\n', 'cannot read map YAML'),
+])
+def test_a_map_world_without_a_usable_goal_is_refused(tmp_path, text, message):
+    path = tmp_path / 'map.yaml'
+    if text is not None:
+        path.write_text(text)
+    with pytest.raises(GoalError, match=message):
+        world_goal(f'map:{path}')
+
+
+def test_an_unknown_world_is_refused_with_the_choices():
+    with pytest.raises(GoalError, match="unknown world 'moon'.*circuit2"):
+        world_goal('moon')
