@@ -241,7 +241,12 @@ class ScanHealth(NamedTuple):
         return self.too_close / self.readings if self.readings else 0.0
 
     def refusal(self, limits: ScanLimits = ScanLimits()) -> Optional[str]:
-        """Why the scan is too blind to drive on, or None when it can be trusted."""
+        """
+        Why the scan is too blind to drive on, or None when it can be trusted.
+
+        Refused: no reading in view; invalid or too-close readings above their own limit; or both
+        together above the larger of the two limits.
+        """
         if not self.readings:
             return "no reading falls inside the model's field of view"
         if self.invalid == self.readings or self.invalid_share > limits.max_invalid_share:
@@ -253,6 +258,13 @@ class ScanHealth(NamedTuple):
                     f"the model's field of view ({self.too_close_share:.1%}) are below range_min "
                     f'or -inf, more than max_too_close_share {limits.max_too_close_share:g} '
                     'allows')
+        # Each share within its limit can still leave little measured: 45 % NaN and 45 % zeros.
+        unmeasured = self.invalid + self.too_close
+        limit = max(limits.max_invalid_share, limits.max_too_close_share)
+        if unmeasured / self.readings > limit:
+            return (f'too few measured readings: {unmeasured} of the {self.readings} inside the '
+                    f"model's field of view ({unmeasured / self.readings:.1%}) are invalid or too "
+                    f'close, more than the larger limit {limit:g} allows')
         return None
 
 

@@ -45,6 +45,18 @@ def test_ninety_percent_invalid_is_refused_wherever_the_invalid_readings_are():
             urg_scan(ranges)
 
 
+def test_invalid_and_too_close_readings_together_count_against_the_larger_limit():
+    rng = np.random.default_rng(1)
+    kinds = rng.permutation(681)
+    ranges = np.where(kinds < 306, math.nan, np.where(kinds < 612, 0.0, 2.0))  # 45 % and 45 %
+    with pytest.raises(ScanError, match=r'too few measured readings: 612 of the 681 .*larger '
+                                        r'limit 0\.5'):
+        urg_scan(ranges)
+    assert urg_scan(ranges, limits=ScanLimits(max_invalid_share=0.9)).shape == (100,)
+    mostly_measured = np.where(kinds < 204, math.nan, np.where(kinds < 306, 0.0, 2.0))
+    assert urg_scan(mostly_measured).shape == (100,)  # 30 % and 15 %: 45 % together
+
+
 def test_the_limit_is_inclusive_and_configurable():
     ranges = np.full(100, 2.0)
     ranges[:50] = math.nan
@@ -205,7 +217,9 @@ def test_a_scan_inside_the_view_is_refused_exactly_when_too_many_readings_are_bl
                                                             size=too_close)
     increment = fov / (count - 1) * (-1 if clockwise else 1)
     blind = (invalid == count or invalid / count > limits.max_invalid_share
-             or too_close / count > limits.max_too_close_share)
+             or too_close / count > limits.max_too_close_share
+             or (invalid + too_close) / count > max(limits.max_invalid_share,
+                                                     limits.max_too_close_share))
     try:
         scan_to_input(ranges, -(count - 1) * increment / 2, increment, 0.02, 5.6, SPEC,
                       limits=limits)
