@@ -21,10 +21,11 @@ import sys
 import time
 
 from macn_nav.checkpoint import load_checkpoint
-from macn_nav.cli.evaluate import evaluate
-from macn_nav.cli.train import default_preset, load_preset, plot_learning_curves, train, \
-    TrainSettings
 from macn_nav.model.config import Variant
+from macn_nav.training.curves import plot_learning_curves
+from macn_nav.training.evaluation import evaluate
+from macn_nav.training.loop import train
+from macn_nav.training.settings import default_preset, load_preset, TrainSettings
 import numpy as np
 import torch
 

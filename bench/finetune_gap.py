@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 
-from macn_nav.cli.bringup import node_commands, run_episodes, start, stop
+from macn_nav.bringup import node_commands, run_episodes, start, stop
 from macn_nav.weights import default_checkpoint
 import numpy as np
 from sim_bridge.worlds import get_world
@@ -39,7 +39,7 @@ def parse_args(argv=None):
     return parser.parse_args(argv)
 
 
-def run(args, checkpoint, finetune, work_dir):
+def drive_stack(args, checkpoint, finetune, work_dir):
     """Run one stack for ``args.episodes`` episodes; returns the end events."""
     stack = argparse.Namespace(world=args.world, checkpoint=checkpoint,
                                randomization='reality_gap', seed=args.seed,
@@ -129,7 +129,7 @@ def main(argv=None):
     work_dir = Path(tempfile.mkdtemp(prefix='finetune_gap_'))
     results = {}
     for name, finetune in (('frozen', False), ('finetune', True)):
-        results[name] = summary(run(args, checkpoint, finetune, work_dir),
+        results[name] = summary(drive_stack(args, checkpoint, finetune, work_dir),
                                 get_world(args.world).goal_reward)
         print(f'{name}: {results[name]["success_rate"]:.0%} success over {args.episodes} '
               f'episodes, last {ROLLING}: {results[name][f"success_last_{ROLLING}"]:.0%}',

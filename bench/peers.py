@@ -26,7 +26,7 @@ import time
 from ablation import episodes_to, mean_std, report, success_cells  # noqa: I100
 from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
-from macn_nav.cli.train import plot_learning_curves
+from macn_nav.training.curves import plot_learning_curves
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
 import torch

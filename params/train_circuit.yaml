@@ -1,4 +1,5 @@
-# macn_train preset for circuit (keys: macn_nav.cli.train.TrainSettings); flags override them.
+# macn_train preset for circuit; flags override it. Keys: the fields of
+# macn_nav.training.settings.TrainSettings.
 # Paper §V.A defaults unless a comment says otherwise; the deviations are what made training
 # work here (BENCHMARKS.md, "Training"): rewards scaled by 0.01, gamma 0.99, and a DAgger
 # warm start from a privileged path teacher before pure A2C (+AR).

@@ -1,4 +1,5 @@
-# macn_train preset for circuit2 (keys: macn_nav.cli.train.TrainSettings); flags override them.
+# macn_train preset for circuit2; flags override it. Keys: the fields of
+# macn_nav.training.settings.TrainSettings.
 # Paper §V.A defaults unless a comment says otherwise; the deviations are what made training
 # work here (BENCHMARKS.md, "Training"): rewards scaled by 0.01, gamma 0.99, and a DAgger
 # warm start from a privileged path teacher before pure A2C (+AR).
@@ -11,7 +12,7 @@ random_start: true          # starts drawn from the world's start region
 route_start_fraction: 0.0   # share of episodes started anywhere on the route
 imitation_episodes: 3000    # DAgger warm start from sim_bridge.scripted.PathTeacher (not in the paper)
 demonstration_fraction: 0.3 # of those, driven by the teacher: the policy sees the whole detour
-fine_tune_learning_rate: 0.0001  # after the warm start: the paper's 1e-4
+a2c_phase_learning_rate: 0.0001  # the A2C phase after the warm start: the paper's 1e-4
 randomization: nominal
 episode_steps: 500          # paper: 500-step episodes
 checkpoint_every: 250

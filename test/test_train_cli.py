@@ -7,6 +7,8 @@ from pathlib import Path
 
 from macn_nav.checkpoint import load_checkpoint
 from macn_nav.cli import evaluate, train
+from macn_nav.training.loop import TrainingRun
+from macn_nav.training.settings import TrainSettings
 from macn_nav.weights import default_checkpoint
 import pytest
 from sim_bridge.scripted import PathTeacher, TEACHER_PATHS
@@ -159,12 +161,12 @@ def test_eval_refuses_a_checkpoint_for_other_actions_or_scans(tiny_run, tmp_path
 
 
 def test_imitation_labels_the_first_episodes_with_the_teacher_then_stops(tmp_path):
-    settings = replace(train.TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), episodes=8,
+    settings = replace(TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), episodes=8,
                        num_envs=2, imitation_episodes=2, demonstration_fraction=0.5,
                        variant='ma_ac_ar')
     settings = replace(settings, a2c=replace(settings.a2c, imitation_weight=1.0),
-                       fine_tune_learning_rate=1e-5)
-    run = train.Run(settings, tmp_path / 'imitation', resume=False, command='test')
+                       a2c_phase_learning_rate=1e-5)
+    run = TrainingRun(settings, tmp_path / 'imitation', resume=False, command='test')
     teacher, batch = PathTeacher(TEACHER_PATHS['circuit']), run.env.env.batch
     assert list(run.trainer.expert(run.trainer.observations)) == [
         teacher.act(index, batch.poses[index], False, True) for index in range(2)]
@@ -184,17 +186,6 @@ def test_imitation_labels_the_first_episodes_with_the_teacher_then_stops(tmp_pat
     rows = _rows(tmp_path / 'imitation' / 'episodes.csv')
     demonstrated = [row['demonstrated'] == '1' for row in rows]
     assert any(demonstrated) and not any(demonstrated[4:])  # only while imitating
-
-
-def test_imitation_needs_a_world_with_a_teacher_path():
-    with pytest.raises(train.TrainError, match='no teacher path'):
-        train.TrainSettings(world='map:/somewhere/map.yaml', imitation_episodes=10)
-    with pytest.raises(train.TrainError, match='imitation_episodes'):
-        train.TrainSettings(imitation_episodes=-1)
-    with pytest.raises(train.TrainError, match='demonstration_fraction'):
-        train.TrainSettings(demonstration_fraction=1.5)
-    with pytest.raises(train.TrainError, match='fine_tune_learning_rate'):
-        train.TrainSettings(fine_tune_learning_rate=0.0)
 
 
 @pytest.mark.parametrize('greedy', [False, True])

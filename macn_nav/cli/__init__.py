@@ -1,21 +1,4 @@
-"""Command-line entry points (console scripts), the world flags they share, their params/."""
-
-from pathlib import Path
-from typing import List
-
-SOURCE_PARAMS_DIR = Path(__file__).resolve().parents[2] / 'params'
-"""``params/`` of the source tree (absent in an installed package)."""
-
-
-def params_dirs() -> List[Path]:
-    """Return the ``params/`` folders that exist: the source tree's, then the share directory's."""
-    candidates = [SOURCE_PARAMS_DIR]
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory('macn_nav')) / 'params')
-    except (ImportError, LookupError, OSError, ValueError):
-        pass
-    return [path for path in candidates if path.is_dir()]
+"""Command-line entry points (console scripts) and the world flags they share."""
 
 
 def add_world_arguments(parser, default: str = 'circuit') -> None:
@@ -30,9 +13,3 @@ def add_world_arguments(parser, default: str = 'circuit') -> None:
     parser.add_argument('--goal', type=float, nargs=3, metavar=('X', 'Y', 'R'),
                         help='map worlds: the goal disc, centre and radius in metres, with room '
                         'for the robot on free cells')
-
-
-def world_options(source) -> dict:
-    """Return the map-world options (``start``, ``goal``) that ``source`` (flags, preset) sets."""
-    return {key: getattr(source, key) for key in ('start', 'goal')
-            if getattr(source, key, None) is not None}

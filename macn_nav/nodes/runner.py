@@ -14,7 +14,7 @@ import inspect
 import signal
 import sys
 
-from macn_nav.cli import params_dirs
+from macn_nav.params_files import params_dirs
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation

@@ -1,0 +1,176 @@
+"""
+The settings of one training run and the YAML presets that hold them.
+
+``params/train_<world>.yaml`` (source tree or installed share directory) is a world's preset; its
+keys are the fields of :class:`TrainSettings`, and ``macn_train``'s flags override them.
+"""
+
+from dataclasses import asdict, dataclass, field, fields
+import math
+from pathlib import Path
+from typing import Optional, Tuple
+import warnings
+
+from macn_nav.model.config import ModelConfig, ModelError, Variant
+from macn_nav.params_files import params_dirs
+from macn_nav.rl.config import A2CConfig, RLError
+from sim_bridge.scripted import TEACHER_PATHS
+import yaml
+
+RENAMED_KEYS = {'fine_tune_learning_rate': 'a2c_phase_learning_rate'}
+"""Old preset keys and their new names; an old key still works, with a deprecation warning."""
+
+
+class TrainError(ValueError):
+    """A training request that cannot be run (bad preset, flag, run directory or resume)."""
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """One training run; the YAML presets in ``params/train_<world>.yaml`` hold these keys."""
+
+    world: str = 'circuit'
+    """World name (:func:`sim_bridge.worlds.get_world`)."""
+
+    start: Optional[Tuple[float, float, float]] = None
+    """Map worlds: the start pose ``[x, y, yaw]``; None: the map YAML's ``start``."""
+
+    goal: Optional[Tuple[float, float, float]] = None
+    """Map worlds: the goal disc ``[x, y, radius]``; None: the map YAML's ``goal``."""
+
+    variant: str = Variant.MA_AC_AR.value
+    """``ac``, ``ac_ar``, ``ma_ac`` or ``ma_ac_ar`` (paper: AC, AC+AR, MA+AC, MA+AC+AR)."""
+
+    episodes: Optional[int] = 4000
+    """Stop after this many finished episodes (paper Table I: 4,000); None: use ``steps``."""
+
+    steps: Optional[int] = None
+    """Stop after this many environment steps (all envs together); None: use ``episodes``."""
+
+    num_envs: int = 16
+    """``B``, simulated robots stepped together (parallel actor-critic)."""
+
+    seed: int = 0
+    """Seeds the weights, the action sampling and env ``i`` with ``seed + i``."""
+
+    random_start: bool = True
+    """Draw each start pose from the world's start region instead of its fixed start."""
+
+    randomization: str = 'nominal'
+    """Simulator randomisation preset (``nominal``, ``reality_gap``, ...)."""
+
+    episode_steps: int = 500
+    """Step cap of an episode (paper §V: 500); smaller only for smoke tests."""
+
+    route_start_fraction: float = 0.0
+    """Share of episodes that start at a uniformly drawn point of the world's ``route`` (its
+    centre line from start to goal), heading along it: episodes near the goal let the goal
+    reward be found and its value spread back (a start curriculum; 0 disables it)."""
+
+    imitation_episodes: int = 0
+    """Episodes at the start of the run (the imitation phase) in which a privileged teacher
+    (:class:`sim_bridge.scripted.PathTeacher`: pure pursuit on the world's teacher path, from
+    the true pose) labels every state the policy visits with its action, for the imitation
+    term of weight ``a2c.imitation_weight`` (DAgger); afterwards, in the A2C phase, training is
+    A2C (+AR) alone. 0: no teacher (the paper's setting)."""
+
+    demonstration_fraction: float = 0.0
+    """Share of the imitation episodes that the teacher drives itself (DAgger's mixture
+    ``beta``; the policy is labelled and trained on them all the same): they show the policy
+    the far side of a detour that its own early mistakes never reach. Not counted in the
+    rolling success rate."""
+
+    a2c_phase_learning_rate: Optional[float] = None
+    """Adam step size of the A2C phase, once the imitation episodes are over (the paper's 1e-4
+    is gentler on a warm-started policy than a fast imitation rate); None keeps
+    ``a2c.learning_rate``. Formerly ``fine_tune_learning_rate``."""
+
+    checkpoint_every: int = 500
+    """Write ``last.safetensors`` and the training state every this many episodes."""
+
+    rolling_window: int = 100
+    """Episodes in the rolling success rate / reward (progress bar, CSV, best checkpoint)."""
+
+    a2c: A2CConfig = field(default_factory=A2CConfig)
+    """Update hyper-parameters (paper §V.A: lr 1e-4, 30-step returns, gamma 0.95, ...)."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """Model sizes (paper §V.A: 100 beams as 10 x 10, DNC 64 x 8)."""
+
+    def __post_init__(self):
+        Variant.parse(self.variant)
+        if (self.episodes is None) == (self.steps is None):
+            raise TrainError('give exactly one of episodes and steps')
+        for name in ('episodes', 'steps', 'num_envs', 'episode_steps', 'checkpoint_every',
+                     'rolling_window'):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 1):
+                raise TrainError(f'{name} must be a positive integer, got {value!r}')
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise TrainError(f'seed must be an integer >= 0, got {self.seed!r}')
+        if isinstance(self.imitation_episodes, bool) or \
+                not isinstance(self.imitation_episodes, int) or self.imitation_episodes < 0:
+            raise TrainError('imitation_episodes must be an integer >= 0, got '
+                             f'{self.imitation_episodes!r}')
+        if self.imitation_episodes and self.world not in TEACHER_PATHS:
+            raise TrainError(f'world {self.world} has no teacher path for imitation_episodes')
+        rate = self.a2c_phase_learning_rate
+        if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
+                                 or not 0.0 < rate < math.inf):
+            raise TrainError(f'a2c_phase_learning_rate must be a number > 0, got {rate!r}')
+        for name in ('route_start_fraction', 'demonstration_fraction'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not 0.0 <= value <= 1.0:
+                raise TrainError(f'{name} must be in [0, 1], got {value!r}')
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form (training provenance in the checkpoints)."""
+        data = asdict(self)
+        data['a2c'], data['model'] = self.a2c.to_dict(), self.model.to_dict()
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict) -> 'TrainSettings':
+        """
+        Build settings from a preset's mapping; unknown keys raise :class:`TrainError`.
+
+        A key of :data:`RENAMED_KEYS` is read under its new name, with a ``FutureWarning``.
+        """
+        names = {item.name for item in fields(cls)}
+        if not isinstance(data, dict) or not set(data) <= names | set(RENAMED_KEYS):
+            raise TrainError(f'preset keys must be among {sorted(names)}, got {data!r}')
+        data = dict(data)
+        for old, new in RENAMED_KEYS.items():
+            if old not in data:
+                continue
+            if new in data:
+                raise TrainError(f'give {new} only (it replaces {old})')
+            warnings.warn(f'preset key {old} is deprecated: it is now {new} (the A2C phase after '
+                          'the imitation warm start, not on-robot fine-tuning)', FutureWarning,
+                          stacklevel=2)
+            data[new] = data.pop(old)
+        data['a2c'] = A2CConfig.from_dict(data.get('a2c', {}))
+        data['model'] = ModelConfig.from_dict({**ModelConfig().to_dict(),
+                                               **data.get('model', {})})
+        return cls(**data)
+
+
+def load_preset(path) -> TrainSettings:
+    """Read a YAML preset; any problem is a :class:`TrainError` naming the file."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+        return TrainSettings.from_dict(data if data is not None else {})
+    except OSError as error:
+        raise TrainError(f'cannot read config {path}: {error.strerror}') from None
+    except yaml.YAMLError as error:
+        raise TrainError(f'config {path} is not valid YAML: {error}') from None
+    except (TypeError, ModelError, RLError, TrainError) as error:
+        raise TrainError(f'config {path}: {error}') from None
+
+
+def default_preset(world: str) -> Optional[Path]:
+    """``params/train_<world>.yaml`` from the source tree or the installed share directory."""
+    candidates = (folder / f'train_{world}.yaml' for folder in params_dirs())
+    return next((path for path in candidates if path.is_file()), None)
