@@ -8,7 +8,7 @@ docstrings give the geometry and the path lengths). A map world (``map:<yaml>``)
 in its YAML's ``start`` and ``goal`` keys; :func:`world_goal` reads only the goal.
 
 Poses are ``(x, y, yaw)`` tuples and points ``(x, y)`` tuples in the world frame (REP 103):
-metres, yaw counter-clockwise in radians.
+metres, yaw counter-clockwise in radians. A route or path is read as a :class:`Polyline`.
 """
 
 from dataclasses import dataclass
@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Dict, Optional, Tuple
 
 from macn_nav.goal import as_region, CircleRegion, GoalError, GoalRegion
+import numpy as np
 import yaml
 
 MAP_PREFIX = 'map:'
@@ -24,6 +25,59 @@ MAP_PREFIX = 'map:'
 
 Point = Tuple[float, float]
 Waypoints = Tuple[Point, ...]
+
+
+class Polyline:
+    """
+    Straight segments through ``points``, parametrised by the arc length from the first point.
+
+    The point at arc length ``s`` on segment ``k`` is ``points[k] + (s - starts[k]) / lengths[k]
+    * vectors[k]``. The segment lengths and the arc lengths at which the segments start are
+    summed once, in order, so route starts and the path teacher read a route alike.
+    """
+
+    def __init__(self, points):
+        """``points``: ``(x, y)`` waypoints, at least two; raises ValueError otherwise."""
+        self.points = np.asarray(points, dtype=np.float64)
+        if self.points.ndim != 2 or self.points.shape[0] < 2 or self.points.shape[1] != 2:
+            raise ValueError(f'a route needs at least two (x, y) points, got {points!r}')
+        self.vectors = np.diff(self.points, axis=0)
+        self.lengths = [float(np.hypot(*vector)) for vector in self.vectors]
+        self.starts = [0.0]
+        for length in self.lengths[:-1]:
+            self.starts.append(self.starts[-1] + length)
+        self.length = self.starts[-1] + self.lengths[-1]
+
+    def locate(self, along) -> Tuple[int, np.ndarray]:
+        """Return the segment that holds arc length ``along`` and the point there."""
+        for index, (start, length) in enumerate(zip(self.starts, self.lengths)):
+            if along <= start + length:
+                return index, self.points[index] + max(along - start, 0.0) / length \
+                    * self.vectors[index]
+        return len(self.lengths) - 1, self.points[-1]  # beyond the end: the last point
+
+    def point_at(self, along) -> np.ndarray:
+        """Return the point ``along`` metres from the first point (the last point beyond it)."""
+        return self.locate(along)[1]
+
+    def heading(self, segment: int) -> float:
+        """Direction of segment ``segment`` in radians."""
+        return math.atan2(self.vectors[segment][1], self.vectors[segment][0])
+
+    def project(self, position, low, high) -> float:
+        """Arc length in ``[low, high]`` of the point nearest to ``position`` (``(2,)`` array)."""
+        best, best_distance = low, math.inf
+        for begin, vector, start, length in zip(self.points[:-1], self.vectors, self.starts,
+                                                self.lengths):
+            along = start + np.clip(np.dot(position - begin, vector) / length ** 2, 0.0, 1.0) \
+                * length
+            along = min(max(along, low), high)
+            if start - 1e-9 <= along <= start + length + 1e-9:
+                point = begin + (along - start) / length * vector
+                distance = float(np.hypot(*(position - point)))
+                if distance < best_distance:
+                    best, best_distance = along, distance
+        return best
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from typing import NamedTuple, Optional, Tuple
 
 from macn_nav.actions import ActionSet
 from macn_nav.scan import ScanSpec
-from macn_nav.tasks import TASKS
+from macn_nav.tasks import Polyline, TASKS
 import numpy as np
 
 
@@ -102,45 +102,6 @@ def _wrap(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-class _Path:
-    """A polyline with its segment lengths and the arc length at which each segment starts."""
-
-    def __init__(self, points):
-        self.points = np.asarray(points, dtype=np.float64)
-        self.lengths = [float(np.hypot(*(end - begin)))
-                        for begin, end in zip(self.points[:-1], self.points[1:])]
-        self.starts, start = [], 0.0
-        for length in self.lengths:
-            self.starts.append(start)
-            start += length
-
-    def segments(self):
-        """``(begin, end, start, length)`` of every segment, in order."""
-        return zip(self.points[:-1], self.points[1:], self.starts, self.lengths)
-
-    def project(self, position, low, high):
-        """Arc length in ``[low, high]`` of the path point nearest to ``position``."""
-        best, best_distance = low, math.inf
-        for begin, end, start, length in self.segments():
-            segment = end - begin
-            along = start + np.clip(np.dot(position - begin, segment) / length ** 2, 0.0, 1.0) \
-                * length
-            along = min(max(along, low), high)
-            if start - 1e-9 <= along <= start + length + 1e-9:
-                point = begin + (along - start) / length * segment
-                distance = float(np.hypot(*(position - point)))
-                if distance < best_distance:
-                    best, best_distance = along, distance
-        return best
-
-    def point_at(self, along):
-        """Return the point ``along`` metres from the path start (the last point beyond it)."""
-        for begin, end, start, length in self.segments():
-            if along <= start + length:
-                return begin + max(along - start, 0.0) / length * (end - begin)
-        return self.points[-1]
-
-
 class PathTeacher:
     """
     Pure pursuit along a hand-made path from the *true* pose: a privileged teacher.
@@ -158,7 +119,7 @@ class PathTeacher:
         """``paths``: ``{blocker present (bool): ((x, y), ...)}``, or one path for both."""
         if not isinstance(paths, dict):
             paths = {False: paths, True: paths}
-        self.paths = {key: _Path(points) for key, points in paths.items()}
+        self.paths = {key: Polyline(points) for key, points in paths.items()}
         self.lookahead, self.action_set = lookahead, action_set
         self.progress = {}
 

@@ -1,9 +1,9 @@
-"""The world task data of the core: one home for goals, starts, routes and teacher paths."""
+"""The world task data of the core: goals, starts, routes, teacher paths and their polyline."""
 
 import math
 
 from macn_nav.goal import CircleRegion, goal_reached, GoalError, RectRegion
-from macn_nav.tasks import StartRegion, TASKS, world_goal
+from macn_nav.tasks import Polyline, StartRegion, TASKS, world_goal
 import numpy as np
 import pytest
 from sim_bridge.scripted import TEACHER_PATHS
@@ -83,3 +83,49 @@ def test_a_map_world_without_a_usable_goal_is_refused(tmp_path, text, message):
 def test_an_unknown_world_is_refused_with_the_choices():
     with pytest.raises(GoalError, match="unknown world 'moon'.*circuit2"):
         world_goal('moon')
+
+
+# An L of a 3 m and a 4 m segment, and a 3-4-5 diagonal.
+L_ROUTE = Polyline(((0.0, 0.0), (3.0, 0.0), (3.0, 4.0)))
+DIAGONAL = Polyline(((1.0, 1.0), (4.0, 5.0)))
+
+
+def test_a_polyline_sums_its_segments_in_order():
+    assert L_ROUTE.lengths == [3.0, 4.0] and L_ROUTE.starts == [0.0, 3.0]
+    assert L_ROUTE.length == 7.0 and DIAGONAL.length == 5.0
+    assert L_ROUTE.heading(0) == 0.0 and L_ROUTE.heading(1) == math.pi / 2
+    assert DIAGONAL.heading(0) == pytest.approx(math.atan2(4.0, 3.0))
+
+
+@pytest.mark.parametrize('polyline, along, segment, point', [
+    (L_ROUTE, 0.0, 0, (0.0, 0.0)),
+    (L_ROUTE, 1.5, 0, (1.5, 0.0)),
+    (L_ROUTE, 3.0, 0, (3.0, 0.0)),  # a corner belongs to the segment that ends there
+    (L_ROUTE, 3.5, 1, (3.0, 0.5)),
+    (L_ROUTE, 5.0, 1, (3.0, 2.0)),
+    (L_ROUTE, 7.0, 1, (3.0, 4.0)),
+    (L_ROUTE, 9.0, 1, (3.0, 4.0)),  # beyond the end: the last point
+    (L_ROUTE, -1.0, 0, (0.0, 0.0)),  # before the start: the first point
+    (DIAGONAL, 2.5, 0, (2.5, 3.0)),
+    (DIAGONAL, 4.0, 0, (3.4, 4.2)),
+])
+def test_points_at_arc_lengths_match_hand_computed_ones(polyline, along, segment, point):
+    found, where = polyline.locate(along)
+    assert found == segment
+    np.testing.assert_allclose(where, point, atol=1e-12)
+    np.testing.assert_array_equal(polyline.point_at(along), where)
+
+
+def test_projection_finds_the_nearest_arc_length_inside_the_window():
+    assert L_ROUTE.project(np.array([1.0, 0.5]), 0.0, math.inf) == 1.0
+    assert L_ROUTE.project(np.array([3.5, 2.0]), 0.0, math.inf) == 5.0
+    assert L_ROUTE.project(np.array([4.0, -1.0]), 0.0, math.inf) == 3.0  # past the corner
+    # Outside [4, 8] the first segment is out of reach: the nearest allowed point is (3, 1).
+    assert L_ROUTE.project(np.array([1.0, 0.5]), 4.0, 8.0) == 4.0
+    assert DIAGONAL.project(np.array([1.0 + 4.0, 1.0 - 3.0]), 0.0, math.inf) == 0.0
+
+
+def test_a_polyline_needs_two_points():
+    for points in (((0.0, 0.0),), ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))):
+        with pytest.raises(ValueError, match='at least two'):
+            Polyline(points)
