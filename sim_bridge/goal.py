@@ -2,7 +2,7 @@
 Goal regions moved to :mod:`macn_nav.goal`; these names stay for their last importers here.
 
 ``sim_bridge.episodes`` (``inside``), ``sim_bridge.render`` (``CircleRegion``) and
-``macn_nav.cli.bringup`` (``region_to_dict``) still import them from here; new code imports
+``macn_nav.bringup`` (``region_to_dict``) still import them from here; new code imports
 :mod:`macn_nav.goal`.
 """
 
