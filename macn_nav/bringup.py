@@ -15,8 +15,8 @@ import sys
 import time
 
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent, PayloadError
-from macn_nav.map_task import world_options
-from sim_bridge.goal import region_to_dict
+from macn_nav.goal import region_to_dict
+from macn_nav.tasks import world_options
 from sim_bridge.worlds import get_world, WORLDS
 
 

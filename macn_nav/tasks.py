@@ -192,3 +192,9 @@ def world_goal(name: str) -> GoalRegion:
         raise GoalError(f'unknown world {name!r}; choose one of {sorted(TASKS)} or '
                         f"'{MAP_PREFIX}<path to map yaml>'")
     return TASKS[name].goal
+
+
+def world_options(source) -> dict:
+    """Return the map-world options (``start``, ``goal``) that ``source`` (flags, preset) sets."""
+    return {key: getattr(source, key) for key in ('start', 'goal')
+            if getattr(source, key, None) is not None}

@@ -11,12 +11,12 @@ from typing import Optional
 
 import gymnasium as gym
 from macn_nav.actions import ActionSet
+from macn_nav.robot import ScarabConfig
 from macn_nav.scan import ScanSpec
 import numpy as np
 from sim_bridge.episodes import EpisodeBatch, MAX_STEPS
 from sim_bridge.geometry import SimError
 from sim_bridge.render import as_array, draw_world
-from sim_bridge.robot import ScarabConfig
 
 
 def _spaces(action_set: ActionSet, spec: ScanSpec):

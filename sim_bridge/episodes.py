@@ -6,7 +6,7 @@ Per step (paper §V): each robot's action index becomes ``(forward_speed, angula
 that ends without collision, plus the world's goal reward (500 or 1000) on the step that reaches
 the goal; a collision step earns 0 and ends the episode. Episode ends, checked in this order:
 collision (body contact, or a true beam shorter than ``ScarabConfig.collision_range``) ->
-``outcome = 'collision'``; goal (:func:`~sim_bridge.goal.goal_reached` on the true pose) ->
+``outcome = 'collision'``; goal (:func:`~macn_nav.goal.goal_reached` on the true pose) ->
 ``'goal'``; otherwise after ``max_steps`` steps ``truncated`` with ``'timeout'``; ``None`` while
 running.
 
@@ -18,13 +18,14 @@ float32 ``(B, beams)``; ``info`` holds the delivered raw ``ranges`` (REP 117), t
 from typing import List, Optional
 
 from macn_nav.actions import ActionSet
+from macn_nav.goal import inside
+from macn_nav.robot import ScarabConfig
 from macn_nav.scan import ScanSpec
 import numpy as np
 from sim_bridge.geometry import as_pose, SimError
-from sim_bridge.goal import inside
 from sim_bridge.lidar import normalise_ranges
 from sim_bridge.randomization import get_randomization
-from sim_bridge.robot import drive, ScarabConfig
+from sim_bridge.robot import drive
 from sim_bridge.simulator import BulletWorld
 from sim_bridge.worlds import get_world, WorldSpec
 

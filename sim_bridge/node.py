@@ -26,6 +26,7 @@ from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, 
 from macn_nav.nodes.parameters import declare_scan_spec
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import command_qos
+from macn_nav.robot import ScarabConfig
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
@@ -36,7 +37,6 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import LaserScan
 from sim_bridge.episodes import EpisodeBatch
 from sim_bridge.randomization import PRESETS
-from sim_bridge.robot import ScarabConfig
 from std_srvs.srv import Trigger
 
 SIM_EPOCH_NS = 1_000_000_000

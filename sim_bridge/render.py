@@ -3,11 +3,11 @@
 import math
 from pathlib import Path
 
+from macn_nav.goal import CircleRegion
 import numpy as np
 from PIL import Image, ImageDraw
 
 from sim_bridge.geometry import bounds
-from sim_bridge.goal import CircleRegion
 from sim_bridge.worlds import WorldSpec
 
 WALL, BLOCKER, GOAL, START, PATH = (60, 60, 60), (150, 90, 40), (40, 170, 60), (40, 90, 220), \

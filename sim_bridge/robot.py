@@ -1,14 +1,11 @@
 """
 Differential-drive kinematics of the simulated Scarab.
 
-Its figures, :class:`~macn_nav.robot.ScarabConfig`, live in the core; they are re-exported here
-for the simulator modules that still import them from ``sim_bridge.robot``.
+Its figures, :class:`~macn_nav.robot.ScarabConfig`, live in the core (the goal checker needs
+them without the simulator).
 """
 
-from macn_nav.robot import ScarabConfig
 import numpy as np
-
-__all__ = ['drive', 'ScarabConfig']
 
 
 def drive(poses: np.ndarray, linear: np.ndarray, angular: np.ndarray, dt: float) -> np.ndarray:

@@ -13,7 +13,7 @@ from typing import NamedTuple, Optional, Tuple
 
 from macn_nav.actions import ActionSet
 from macn_nav.scan import ScanSpec
-from macn_nav.tasks import Polyline, TASKS
+from macn_nav.tasks import Polyline
 import numpy as np
 
 
@@ -139,10 +139,3 @@ class PathTeacher:
         else:
             rate = self.action_set.forward_speed * 2.0 * math.sin(bearing) / self.lookahead
         return self.action_set.nearest(self.action_set.forward_speed, rate)
-
-
-TEACHER_PATHS = {name: task.teacher_paths for name, task in TASKS.items()}
-"""
-Expert paths of :class:`PathTeacher` per world and blocker presence, for the importers that take
-them from here: each task's :attr:`~macn_nav.tasks.WorldTask.teacher_paths`.
-"""

@@ -13,12 +13,12 @@ import math
 import os
 import sys
 
+from macn_nav.robot import ScarabConfig
 from macn_nav.scan import ScanSpec
 import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 from sim_bridge.lidar import Lidar
-from sim_bridge.robot import ScarabConfig
 from sim_bridge.worlds import WorldSpec
 
 WALLS, OPTIONAL, ROBOTS = 1, 2, 4

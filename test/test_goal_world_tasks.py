@@ -6,7 +6,6 @@ from macn_nav.goal import CircleRegion, goal_reached, GoalError, RectRegion
 from macn_nav.tasks import Polyline, StartRegion, TASKS, world_goal
 import numpy as np
 import pytest
-from sim_bridge.scripted import TEACHER_PATHS
 from sim_bridge.worlds import get_world, WORLDS
 
 
@@ -16,7 +15,6 @@ def test_the_simulator_worlds_take_their_task_from_the_core(name):
     assert (world.goal, tuple(world.start), world.goal_reward, world.start_region,
             world.route) == (task.goal, task.start, task.goal_reward, task.start_region,
                              task.route)
-    assert TEACHER_PATHS[name] == task.teacher_paths
     assert world_goal(name) == task.goal
 
 

@@ -7,11 +7,12 @@ from pathlib import Path
 
 from macn_nav.checkpoint import load_checkpoint
 from macn_nav.cli import evaluate, train
+from macn_nav.tasks import TASKS
 from macn_nav.training.loop import TrainingRun
 from macn_nav.training.settings import TrainSettings
 from macn_nav.weights import default_checkpoint
 import pytest
-from sim_bridge.scripted import PathTeacher, TEACHER_PATHS
+from sim_bridge.scripted import PathTeacher
 import yaml
 
 TINY = ['--world', 'circuit', '--variant', 'ma_ac_ar', '--num-envs', '2', '--no-progress']
@@ -167,7 +168,7 @@ def test_imitation_labels_the_first_episodes_with_the_teacher_then_stops(tmp_pat
     settings = replace(settings, a2c=replace(settings.a2c, imitation_weight=1.0),
                        a2c_phase_learning_rate=1e-5)
     run = TrainingRun(settings, tmp_path / 'imitation', resume=False, command='test')
-    teacher, batch = PathTeacher(TEACHER_PATHS['circuit']), run.env.env.batch
+    teacher, batch = PathTeacher(TASKS['circuit'].teacher_paths), run.env.env.batch
     assert list(run.trainer.expert(run.trainer.observations)) == [
         teacher.act(index, batch.poses[index], False, True) for index in range(2)]
     assert run.trainer.optimizer.param_groups[0]['lr'] == settings.a2c.learning_rate

@@ -20,9 +20,9 @@ from typing import List, Optional
 from macn_nav.actions import ActionSet
 from macn_nav.checkpoint import CheckpointError, load_checkpoint
 from macn_nav.cli import add_world_arguments
-from macn_nav.map_task import world_options
 from macn_nav.model.config import ModelError
 from macn_nav.scan import ScanSpec
+from macn_nav.tasks import world_options
 from macn_nav.training.evaluation import check_compatible, EvalError, evaluate, \
     save_trajectories
 from sim_bridge.geometry import SimError

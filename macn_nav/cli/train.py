@@ -28,9 +28,9 @@ from typing import List, Optional
 
 from macn_nav.checkpoint import CheckpointError
 from macn_nav.cli import add_world_arguments
-from macn_nav.map_task import world_options
 from macn_nav.model.config import ModelError, Variant
 from macn_nav.rl.config import RLError
+from macn_nav.tasks import world_options
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.loop import train
 from macn_nav.training.settings import default_preset, load_preset, TrainError, TrainSettings

@@ -20,19 +20,19 @@ import time
 from macn_nav.actions import ActionSet
 from macn_nav.checkpoint import CheckpointError, CheckpointMeta, load_training_state, \
     save_checkpoint, save_training_state
-from macn_nav.map_task import world_options
 from macn_nav.model.policy import build_policy
 from macn_nav.params_files import SOURCE_PARAMS_DIR
 from macn_nav.rl.trainer import Trainer
 from macn_nav.rl.update import make_optimizer
 from macn_nav.scan import ScanSpec
+from macn_nav.tasks import TASKS, world_options
 from macn_nav.training.curves import plot_learning_curves, read_rows, write_rows
 from macn_nav.training.env import TrainingEnv
 from macn_nav.training.settings import TrainError, TrainSettings
 from macn_nav.training.starts import RouteStarts
 import numpy as np
 from sim_bridge.env import VectorScarabEnv
-from sim_bridge.scripted import PathTeacher, TEACHER_PATHS
+from sim_bridge.scripted import PathTeacher
 import torch
 
 STATE_FILE = 'training_state.safetensors'
@@ -143,7 +143,7 @@ class TrainingRun:
         """Return the world's path teacher as ``(B, D) -> (B,)`` while imitation lasts."""
         if not self.imitating:
             return None
-        teacher = PathTeacher(TEACHER_PATHS[self.settings.world], action_set=self.action_set)
+        teacher = PathTeacher(TASKS[self.settings.world].teacher_paths, action_set=self.action_set)
         batch = self.env.env.batch
 
         def label(observations):

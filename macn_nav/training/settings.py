@@ -14,7 +14,7 @@ import warnings
 from macn_nav.model.config import ModelConfig, ModelError, Variant
 from macn_nav.params_files import params_dirs
 from macn_nav.rl.config import A2CConfig, RLError
-from sim_bridge.scripted import TEACHER_PATHS
+from macn_nav.tasks import TASKS
 import yaml
 
 RENAMED_KEYS = {'fine_tune_learning_rate': 'a2c_phase_learning_rate'}
@@ -113,7 +113,7 @@ class TrainSettings:
                 not isinstance(self.imitation_episodes, int) or self.imitation_episodes < 0:
             raise TrainError('imitation_episodes must be an integer >= 0, got '
                              f'{self.imitation_episodes!r}')
-        if self.imitation_episodes and self.world not in TEACHER_PATHS:
+        if self.imitation_episodes and self.world not in TASKS:
             raise TrainError(f'world {self.world} has no teacher path for imitation_episodes')
         rate = self.a2c_phase_learning_rate
         if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
