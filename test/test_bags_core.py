@@ -2,6 +2,7 @@
 
 import math
 from pathlib import Path
+import re
 import shutil
 import stat
 
@@ -346,6 +347,25 @@ def test_shared_bag_topics_types_and_counts_match_its_metadata(bag):
                if topic.serialization_format != 'cdr'}
     assert set(undecodable) == foreign
     assert sorted(p.name for p in bag.parent.iterdir()) == before
+
+
+def _shared_folders():
+    return sorted(SHARED_BAGS.iterdir()) if SHARED_BAGS.is_dir() else []
+
+
+@pytest.mark.parametrize('folder', _shared_folders(), ids=lambda p: p.name)
+def test_shared_folder_reads_as_its_one_bag_or_is_refused_naming_its_bags(folder):
+    files = sorted(p for p in folder.iterdir() if p.suffix in ('.mcap', '.db3'))
+    # rosbag2 numbers the files of one split bag <bag>_<index>; anything else is separate bags.
+    bags = {(re.sub(r'_\d+$', '', p.stem), p.suffix) for p in files}
+    if (folder / 'metadata.yaml').is_file() or len(bags) == 1:
+        index = BagReader(folder).index()
+        assert index.all_problems == []
+        assert index.message_count == sum(BagReader(p).index().message_count for p in files)
+    else:
+        with pytest.raises(BagError, match=f'holds {len(bags)} separate bags') as error:
+            BagReader(folder)
+        assert all(p.name in str(error.value) for p in files)
 
 
 def test_db3_in_read_only_directory_is_read_without_side_files_and_converts(tmp_path):

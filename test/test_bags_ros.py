@@ -165,3 +165,46 @@ def test_replay_plays_a_rosbag2_bag(launch, ros_node):
     assert ros_node.spin_until(lambda: len(received) == 10, timeout=30.0), \
         f'{len(received)} received\n{player.log()}'
     assert [m.data for m in received] == [f'Hello, world! {i}' for i in range(10)]
+
+
+def test_replay_by_default_waits_until_subscribers_started_first_get_message_1(
+        launch, ros_node, tmp_path):
+    bag = tmp_path / 'both'
+    with BagWriter(bag) as writer:
+        writer.add_topic(topic_info_for('/reliable', 'std_msgs/msg/String', [QosOffer()]))
+        writer.add_topic(topic_info_for('/best_effort', 'std_msgs/msg/String',
+                                        [QosOffer(reliability=2)]))
+        for i in range(20):
+            for topic in ('/reliable', '/best_effort'):
+                writer.write(topic, serialize_message(String(data=str(i))),
+                             100 * SECOND + i * SECOND // 20)
+    reliable, best_effort = [], []
+    _collect(ros_node, '/reliable', reliable)
+    ros_node.node.create_subscription(String, '/best_effort', best_effort.append,
+                                      qos_profile_sensor_data)
+    # No --wait-for-subscribers: DDS discovery alone took up to 2.9 s here.
+    player = launch(BAG + ['replay', str(bag)], name='player')
+    assert ros_node.spin_until(lambda: not player.running(), timeout=60.0), player.log()
+    ros_node.spin_until(lambda: len(reliable) == len(best_effort) == 20, timeout=5.0)
+    assert [m.data for m in reliable] == [str(i) for i in range(20)], player.log()
+    assert [m.data for m in best_effort] == [str(i) for i in range(20)], player.log()
+    assert 'played 40 messages (/best_effort 20, /reliable 20)' in player.log()
+    assert 'playing anyway' not in player.log()
+
+
+def test_replay_summary_counts_what_was_published_and_names_what_was_not(launch, tmp_path):
+    bag = tmp_path / 'mixed'
+    with BagWriter(bag) as writer:
+        writer.add_topic(topic_info_for('/chatter', 'std_msgs/msg/String', [QosOffer()]))
+        writer.add_topic(topic_info_for('/alien', 'alien_msgs/msg/Thing', [QosOffer()]),
+                         definition='int32 x')
+        for i in range(3):
+            writer.write('/chatter', serialize_message(String(data=str(i))), i * SECOND // 10)
+        for i in range(2):
+            writer.write('/alien', b'\x00\x01\x00\x00\x07\x00\x00\x00', i * SECOND // 10)
+    player = launch(BAG + ['replay', str(bag), '--wait-for-subscribers', '0'], name='player')
+    assert player.process.wait(timeout=60.0) == 0, player.log()
+    summary = player.wait_for_line(r'played .*').group(0)
+    assert summary.startswith('played 3 messages (/chatter 3); lateness p99 ')
+    assert summary.endswith('; not played: /alien (2 messages: alien_msgs/msg/Thing is not '
+                            "installed (No module named 'alien_msgs'))")

@@ -1,9 +1,12 @@
 """Bag metadata: topics, files and counts as rosbag2 writes them to ``metadata.yaml``."""
 
 from dataclasses import dataclass, field
-from typing import Dict, Tuple
+from pathlib import Path
+import re
+from typing import Dict, List, Tuple
 
-from macn_nav.bags.format import BagError, METADATA_VERSION, ROS_DISTRO, SERIALIZATION_FORMAT
+from macn_nav.bags.format import (
+    METADATA_VERSION, MetadataError, ROS_DISTRO, SERIALIZATION_FORMAT, yaml_problem)
 import yaml
 
 
@@ -120,37 +123,134 @@ class BagMetadata:
 
     @classmethod
     def from_yaml(cls, text: str, source: str = 'metadata.yaml') -> 'BagMetadata':
-        """Parse any rosbag2 ``metadata.yaml`` (versions 4 to 9), with or without top key."""
+        """
+        Parse any rosbag2 ``metadata.yaml`` (versions 4 to 9), with or without top key.
+
+        Raises MetadataError naming ``source``, the key and what is wrong with it.
+        """
         try:
             document = yaml.safe_load(text)
-            info = document.get('rosbag2_bagfile_information', document)
-            topics = tuple(
-                (TopicInfo(name=entry['topic_metadata']['name'],
-                           type_name=entry['topic_metadata']['type'],
-                           offered_qos_profiles=entry['topic_metadata'].get(
-                               'offered_qos_profiles') or '',
-                           type_description_hash=entry['topic_metadata'].get(
-                               'type_description_hash') or '',
-                           serialization_format=entry['topic_metadata'].get(
-                               'serialization_format', SERIALIZATION_FORMAT)),
-                 int(entry['message_count']))
-                for entry in info.get('topics_with_message_count') or [])
-            if info.get('files'):
-                files = tuple(FileInfo(
-                    path=entry['path'],
-                    starting_time=int(entry['starting_time']['nanoseconds_since_epoch']),
-                    duration=int(entry['duration']['nanoseconds']),
-                    message_count=int(entry['message_count'])) for entry in info['files'])
-            else:
-                # Before version 5 there is no per-file info: the first file stands for all.
-                paths = info.get('relative_file_paths') or []
-                whole = FileInfo(paths[0] if paths else '',
-                                 int(info['starting_time']['nanoseconds_since_epoch']),
-                                 int(info['duration']['nanoseconds']), int(info['message_count']))
-                files = tuple([whole] + [FileInfo(path, 0, 0, 0) for path in paths[1:]])
-            return cls(storage_identifier=info.get('storage_identifier', ''), files=files,
-                       topics=topics, version=int(info['version']),
-                       ros_distro=info.get('ros_distro') or '',
-                       custom_data=dict(info.get('custom_data') or {}))
-        except (yaml.YAMLError, TypeError, KeyError, ValueError, AttributeError) as error:
-            raise BagError(f'{source} is not rosbag2 metadata: {error!r}') from error
+        except yaml.YAMLError as error:
+            raise MetadataError(f'{source}: not YAML: {yaml_problem(error)}') from None
+        if isinstance(document, dict) and 'rosbag2_bagfile_information' in document:
+            info = _Fields(source, document['rosbag2_bagfile_information'],
+                           'rosbag2_bagfile_information')
+        else:
+            info = _Fields(source, document, '')
+        topics = tuple(
+            (TopicInfo(name=topic.text('name'), type_name=topic.text('type'),
+                       offered_qos_profiles=topic.text('offered_qos_profiles', ''),
+                       type_description_hash=topic.text('type_description_hash', ''),
+                       serialization_format=topic.text('serialization_format',
+                                                       SERIALIZATION_FORMAT)),
+             entry.integer('message_count'))
+            for entry in info.entries('topics_with_message_count')
+            for topic in [entry.mapping('topic_metadata')])
+        if info.entries('files'):
+            files = tuple(FileInfo(
+                path=entry.text('path'),
+                starting_time=entry.integer('starting_time', 'nanoseconds_since_epoch'),
+                duration=entry.integer('duration', 'nanoseconds'),
+                message_count=entry.integer('message_count')) for entry in info.entries('files'))
+        else:
+            # Before version 5 there is no per-file info: the first file stands for all.
+            paths = info.texts('relative_file_paths')
+            whole = FileInfo(paths[0] if paths else '',
+                             info.integer('starting_time', 'nanoseconds_since_epoch'),
+                             info.integer('duration', 'nanoseconds'),
+                             info.integer('message_count'))
+            files = tuple([whole] + [FileInfo(path, 0, 0, 0) for path in paths[1:]])
+        custom = info.mapping('custom_data', {})
+        return cls(storage_identifier=info.text('storage_identifier', ''), files=files,
+                   topics=topics, version=info.integer('version'),
+                   ros_distro=info.text('ros_distro', ''),
+                   custom_data=dict(custom.node))
+
+    @classmethod
+    def read(cls, path: Path) -> 'BagMetadata':
+        """Parse a ``metadata.yaml`` file; MetadataError names the file and the problem."""
+        data = path.read_bytes()
+        try:
+            text = data.decode('utf-8')
+        except UnicodeDecodeError as error:
+            raise MetadataError(f'{path}: not UTF-8 text (byte 0x{data[error.start]:02x} at '
+                                f'offset {error.start})') from None
+        return cls.from_yaml(text, str(path))
+
+
+_REQUIRED = object()
+
+
+class _Fields:
+    """Checked access to one mapping of a parsed metadata.yaml: errors name the file and key."""
+
+    def __init__(self, source: str, node, where: str):
+        if not isinstance(node, dict):
+            raise MetadataError(f'{source}: {where or "the document"} must be a mapping, got '
+                                f'{_shown(node)}')
+        self.source = source
+        self.node = node
+        self.where = where
+
+    def _name(self, key: str) -> str:
+        return f'{self.where}.{key}' if self.where else key
+
+    def _get(self, key: str, default):
+        value = self.node.get(key)
+        if value is not None:
+            return value
+        if default is _REQUIRED:
+            raise MetadataError(f'{self.source}: {self._name(key)} is missing')
+        return default
+
+    def _wrong(self, key: str, kind: str, value) -> MetadataError:
+        return MetadataError(f'{self.source}: {self._name(key)} must be {kind}, got '
+                             f'{_shown(value)}')
+
+    def mapping(self, key: str, default=_REQUIRED) -> '_Fields':
+        """Return the mapping under ``key``."""
+        return _Fields(self.source, self._get(key, default), self._name(key))
+
+    def text(self, key: str, default=_REQUIRED) -> str:
+        """Return the string under ``key``."""
+        value = self._get(key, default)
+        if not isinstance(value, str):
+            raise self._wrong(key, 'text', value)
+        return value
+
+    def integer(self, *keys: str) -> int:
+        """Return the integer under the nested ``keys``, e.g. ``('duration', 'nanoseconds')``."""
+        fields = self
+        for key in keys[:-1]:
+            fields = fields.mapping(key)
+        value = fields._get(keys[-1], _REQUIRED)
+        if isinstance(value, str) and re.fullmatch(r'[+-]?\d+', value.strip()):
+            return int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise fields._wrong(keys[-1], 'an integer', value)
+        return value
+
+    def _list(self, key: str) -> list:
+        value = self._get(key, [])
+        if not isinstance(value, list):
+            raise self._wrong(key, 'a list', value)
+        return value
+
+    def entries(self, key: str) -> List['_Fields']:
+        """Return the mappings listed under ``key`` (none when it is absent)."""
+        return [_Fields(self.source, entry, f'{self._name(key)}[{index}]')
+                for index, entry in enumerate(self._list(key))]
+
+    def texts(self, key: str) -> List[str]:
+        """Return the strings listed under ``key`` (none when it is absent)."""
+        values = self._list(key)
+        for value in values:
+            if not isinstance(value, str):
+                raise self._wrong(key, 'a list of file names', value)
+        return values
+
+
+def _shown(value) -> str:
+    """Show a value in an error message: its repr, shortened to fit one line."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + '...'

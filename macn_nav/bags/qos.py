@@ -3,7 +3,7 @@
 from dataclasses import dataclass
 from typing import Iterable, List, Tuple
 
-from macn_nav.bags.format import BagError
+from macn_nav.bags.format import BagError, yaml_problem
 import yaml
 
 _INFINITE_DURATION = (9223372036, 854775807)
@@ -113,8 +113,11 @@ def qos_offers_from_yaml(text: str) -> List[QosOffer]:
         return []
     try:
         entries = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise BagError(f'offered_qos_profiles is not YAML: {yaml_problem(error)}') from None
+    try:
         return [QosOffer.from_dict(entry) for entry in entries or []]
-    except (yaml.YAMLError, TypeError, KeyError, ValueError, AttributeError) as error:
+    except (TypeError, KeyError, ValueError, AttributeError) as error:
         raise BagError(f'offered_qos_profiles is not rosbag2 QoS YAML: {error}') from error
 
 

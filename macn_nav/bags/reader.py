@@ -12,7 +12,8 @@ import tempfile
 from typing import Callable, Dict, Iterable, Iterator, List, NamedTuple, Optional, Tuple
 import zlib
 
-from macn_nav.bags.format import BagError, SCHEMA_ENCODING, SERIALIZATION_FORMAT
+from macn_nav.bags.format import (
+    BagError, MetadataError, SCHEMA_ENCODING, SERIALIZATION_FORMAT)
 from macn_nav.bags.interfaces import definition_for, service_event_definition
 from macn_nav.bags.metadata import BagMetadata, TopicInfo
 from mcap.data_stream import ReadDataStream
@@ -82,14 +83,19 @@ class _McapFile:
     def __init__(self, path: Path):
         self.path = path
 
-    def _records(self, scan: FileScan) -> Iterator[Tuple[int, memoryview, int]]:
-        """Top-level records; stops at the footer or at broken framing (noted in ``scan``)."""
+    def _records(self, scan: FileScan) -> Iterator[Tuple[int, memoryview, int, bool]]:
+        """
+        Top-level records as ``(opcode, body, offset, whole)``; stops at the footer.
+
+        A Chunk cut short by the end of the file comes last, with ``whole`` False and the rest of
+        the file as its body; any other broken framing ends the file. Both mark ``scan``
+        incomplete; a file that does not start with the MCAP magic is a BagError.
+        """
         size = self.path.stat().st_size
         with open(self.path, 'rb') as stream:
             if stream.read(len(_MAGIC)) != _MAGIC:
-                scan.complete = False
-                scan.problems.append(f'{self.path.name}: not an MCAP file (bad magic)')
-                return
+                raise BagError(f'{self.path}: not an MCAP file (it does not start with the MCAP '
+                               'magic)')
             offset = len(_MAGIC)
             while True:
                 head = stream.read(9)
@@ -102,42 +108,21 @@ class _McapFile:
                     break
                 opcode, length = struct.unpack('<BQ', head)
                 if length > size - offset - 9:
+                    if opcode == Opcode.CHUNK:
+                        scan.complete = False
+                        yield opcode, memoryview(stream.read()), offset, False
+                        return
                     break
                 body = memoryview(stream.read(length))
                 if opcode == Opcode.FOOTER:
                     if stream.read(len(_MAGIC)) != _MAGIC:
                         scan.problems.append(f'{self.path.name}: no closing magic after footer')
                     return
-                yield opcode, body, offset
+                yield opcode, body, offset, True
                 offset += 9 + length
         scan.complete = False
         scan.problems.append(f'{self.path.name}: truncated record at byte {offset} '
                              '(unfinished recording or cut copy)')
-
-    @staticmethod
-    def _chunk_records(body: memoryview) -> memoryview:
-        """Decompressed and CRC-checked records of a Chunk record body."""
-        uncompressed_size, crc, name_length = struct.unpack_from('<QII', body, 16)
-        position = 16 + 16
-        compression = bytes(body[position:position + name_length]).decode()
-        position += name_length
-        (data_length,) = struct.unpack_from('<Q', body, position)
-        data = body[position + 8:position + 8 + data_length]
-        if len(data) != data_length:
-            raise BagError('chunk data is cut short')
-        if compression == 'zstd':
-            import zstandard
-            data = zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
-        elif compression == 'lz4':
-            import lz4.frame
-            data = lz4.frame.decompress(data)
-        elif compression != '':
-            raise BagError(f'unsupported chunk compression {compression!r}')
-        if len(data) != uncompressed_size:
-            raise BagError('uncompressed size does not match')
-        if crc and zlib.crc32(data) != crc:
-            raise BagError('CRC mismatch')
-        return memoryview(data)
 
     def read(self, scan: FileScan, want_data: bool, topics=None) -> Iterator[BagMessage]:
         """One pass: fills ``scan``; yields messages (sorted by log time within each chunk)."""
@@ -168,48 +153,91 @@ class _McapFile:
                 scan.definitions.setdefault(schema.name, (schema.encoding,
                                                           bytes(schema.data).decode()))
 
-        def on_message(body, batch):
+        def message(body):
             channel_id, _, log_time, publish_time = struct.unpack_from('<HIQQ', body)
             topic = channel_topics.get(channel_id)
             if topic is None:
                 raise BagError(f'message on unknown channel {channel_id}')
-            scan.add(topic, log_time)
-            if want_data and (topics is None or topic in topics):
-                batch.append(BagMessage(topic, log_time, publish_time, bytes(body[22:])))
+            return topic, log_time, publish_time, body
 
         handlers = {Opcode.SCHEMA: on_schema, Opcode.CHANNEL: on_channel}
         scan.storage_identifier = 'mcap'
-        for opcode, body, offset in self._records(scan):
-            batch: List[BagMessage] = []
+        for opcode, body, offset, whole in self._records(scan):
+            batch = []
             try:
-                if opcode in handlers:
-                    handlers[opcode](body)
-                elif opcode == Opcode.MESSAGE:
-                    on_message(body, batch)
-                elif opcode == Opcode.CHUNK:
-                    # Split the whole chunk first, so that broken framing skips all of it.
-                    inner = self._chunk_records(body)
-                    pending = []
-                    position = 0
-                    while position < len(inner):
-                        inner_opcode, length = struct.unpack_from('<BQ', inner, position)
-                        start = position + 9
-                        position = start + length
-                        if position > len(inner):
-                            raise BagError('record runs past the chunk end')
-                        pending.append((inner_opcode, inner[start:position]))
-                    for inner_opcode, inner_body in pending:
-                        if inner_opcode in handlers:
-                            handlers[inner_opcode](inner_body)
-                        elif inner_opcode == Opcode.MESSAGE:
-                            on_message(inner_body, batch)
+                # A chunk is split whole before its messages count, so broken framing (or an
+                # unknown channel) skips all of it.
+                records = (_split_records(_chunk_data(body, whole), whole)
+                           if opcode == Opcode.CHUNK else [(opcode, body)])
+                for inner_opcode, inner_body in records:
+                    if inner_opcode in handlers:
+                        handlers[inner_opcode](inner_body)
+                    elif inner_opcode == Opcode.MESSAGE:
+                        batch.append(message(inner_body))
             except Exception as error:  # noqa: B902 -- any decoding failure means damage here
                 scan.problems.append(f'{self.path.name}: damaged record at byte {offset} '
                                      f'skipped ({error!r})')
                 continue
-            if batch:
-                batch.sort(key=lambda message: message.log_time)
-                yield from batch
+            if not whole:
+                scan.problems.append(
+                    f'{self.path.name}: cut short inside the chunk at byte {offset} (unfinished '
+                    f'recording or cut copy); {len(batch)} complete messages recovered from it')
+            batch.sort(key=lambda entry: entry[1])
+            for topic, log_time, publish_time, message_body in batch:
+                scan.add(topic, log_time)
+                if want_data and (topics is None or topic in topics):
+                    yield BagMessage(topic, log_time, publish_time, bytes(message_body[22:]))
+
+
+def _decompressor(compression: str):
+    """Return a streaming decompressor for a chunk: it decodes whole or cut data alike."""
+    if compression == 'zstd':
+        import zstandard
+        return zstandard.ZstdDecompressor().decompressobj()
+    if compression == 'lz4':
+        import lz4.frame
+        return lz4.frame.LZ4FrameDecompressor()
+    raise BagError(f'unsupported chunk compression {compression!r}')
+
+
+def _chunk_data(body: memoryview, whole: bool) -> memoryview:
+    """
+    Return the records part of a Chunk body, decompressed; size- and CRC-checked when whole.
+
+    A cut chunk is decompressed as a stream, as far as its bytes go (zstd and lz4 decode block
+    by block), so its records may end inside one; its header must have survived.
+    """
+    uncompressed_size, crc, name_length = struct.unpack_from('<QII', body, 16)
+    position = 16 + 16
+    compression = bytes(body[position:position + name_length]).decode()
+    position += name_length
+    (data_length,) = struct.unpack_from('<Q', body, position)
+    data = body[position + 8:position + 8 + data_length]
+    if whole and len(data) != data_length:
+        raise BagError('chunk data is cut short')
+    if compression:
+        data = _decompressor(compression).decompress(data)
+    if whole and len(data) != uncompressed_size:
+        raise BagError('uncompressed size does not match')
+    if whole and crc and zlib.crc32(data) != crc:
+        raise BagError('CRC mismatch')
+    return memoryview(data)[:uncompressed_size]
+
+
+def _split_records(data: memoryview, whole: bool) -> List[Tuple[int, memoryview]]:
+    """Split a chunk's records into ``(opcode, body)``; a cut chunk's partial last is left out."""
+    records = []
+    position = 0
+    while position + 9 <= len(data):
+        opcode, length = struct.unpack_from('<BQ', data, position)
+        end = position + 9 + length
+        if end > len(data):
+            break
+        records.append((opcode, data[position + 9:end]))
+        position = end
+    if whole and position != len(data):
+        raise BagError('record runs past the chunk end')
+    return records
 
 
 class _Sqlite3File:
@@ -241,8 +269,11 @@ class _Sqlite3File:
         except sqlite3.Error as error:
             raise BagError(f'{self.path}: cannot open sqlite3 bag: {error}') from error
         try:
-            tables = {row[0] for row in connection.execute(
-                "SELECT name FROM sqlite_master WHERE type = 'table'")}
+            try:
+                tables = {row[0] for row in connection.execute(
+                    "SELECT name FROM sqlite_master WHERE type = 'table'")}
+            except sqlite3.DatabaseError as error:
+                raise BagError(f'{self.path}: not an sqlite3 database ({error})') from None
             if not {'topics', 'messages'} <= tables:
                 raise BagError(f'{self.path}: not a rosbag2 sqlite3 bag (tables {sorted(tables)})')
             columns = {row[1] for row in connection.execute('PRAGMA table_info(topics)')}
@@ -283,6 +314,27 @@ class _Sqlite3File:
 
 def _natural_key(path: Path):
     return [int(part) if part.isdigit() else part for part in re.split(r'(\d+)', path.name)]
+
+
+def _storage_files(directory: Path) -> List[Path]:
+    return sorted((path for path in directory.iterdir()
+                   if path.suffix in ('.mcap', '.db3') and path.is_file()), key=_natural_key)
+
+
+def _one_bag(directory: Path) -> List[Path]:
+    """Storage files of the one bag in a directory without metadata.yaml; else a BagError."""
+    files = _storage_files(directory)
+    if not files:
+        raise BagError(f'{directory} holds no .mcap or .db3 storage file')
+    bags: Dict[Tuple[str, str], List[str]] = {}
+    for path in files:
+        # rosbag2 names the files of a split bag <bag>_<index>.<storage>.
+        bags.setdefault((re.sub(r'_\d+$', '', path.stem), path.suffix), []).append(path.name)
+    if len(bags) > 1:
+        found = '; '.join(', '.join(names) for names in bags.values())
+        raise BagError(f'{directory} holds {len(bags)} separate bags ({found}) and no '
+                       'metadata.yaml: one bag per directory, name one of its files')
+    return files
 
 
 def _storage(path: Path):
@@ -353,31 +405,52 @@ class BagIndex:
 
 
 class BagReader:
-    """Reads a bag: a directory (with or without metadata.yaml) or one ``.mcap``/``.db3`` file."""
+    """
+    Reads a bag: a directory (with or without metadata.yaml) or one ``.mcap``/``.db3`` file.
 
-    def __init__(self, path):
+    A directory holds one bag. Without metadata.yaml its storage files are one bag only when
+    they are one file or the numbered files of one split bag (``<bag>_0.mcap``, ``<bag>_1.mcap``
+    ...); several separate bags are refused. With ``repairing`` a metadata.yaml that cannot be
+    used is a problem of the bag, and its storage files are read as if there were none.
+    """
+
+    def __init__(self, path, repairing: bool = False):
         self.path = Path(path)
         self.metadata: Optional[BagMetadata] = None
         self.missing_files: List[str] = []
+        self._problems: List[str] = []
         if self.path.is_file():
             self.files = [self.path]
         elif self.path.is_dir():
-            metadata_path = self.path / 'metadata.yaml'
-            if metadata_path.is_file():
-                self.metadata = BagMetadata.from_yaml(metadata_path.read_text(),
-                                                      str(metadata_path))
-                listed = [self.path / info.path for info in self.metadata.files]
-                self.files = [p for p in listed if p.is_file()]
-                self.missing_files = [p.name for p in listed if not p.is_file()]
-            else:
-                self.files = sorted((p for p in self.path.iterdir()
-                                     if p.suffix in ('.mcap', '.db3') and p.is_file()),
-                                    key=_natural_key)
+            self.files = self._directory_files(repairing)
         else:
             raise BagError(f'{self.path} does not exist')
-        if not self.files:
-            raise BagError(f'{self.path} holds no .mcap or .db3 storage file')
         self._index: Optional[BagIndex] = None
+
+    def _directory_files(self, repairing: bool) -> List[Path]:
+        metadata_path = self.path / 'metadata.yaml'
+        if metadata_path.is_file():
+            try:
+                return self._listed_files(metadata_path)
+            except MetadataError as error:
+                if not repairing:
+                    raise
+                self.metadata, self.missing_files = None, []
+                self._problems.append(f'{error}; read without it')
+        return _one_bag(self.path)
+
+    def _listed_files(self, metadata_path: Path) -> List[Path]:
+        """Storage files metadata.yaml lists; MetadataError when none of them is there."""
+        self.metadata = BagMetadata.read(metadata_path)
+        listed = [info.path for info in self.metadata.files if info.path]
+        present = [self.path / name for name in listed if (self.path / name).is_file()]
+        self.missing_files = [name for name in listed if not (self.path / name).is_file()]
+        if not present:
+            held = ', '.join(path.name for path in _storage_files(self.path)) or 'none'
+            listing = ', '.join(listed) or 'no storage file'
+            raise MetadataError(f'{metadata_path}: lists {listing}, not in {self.path} (storage '
+                                f'files there: {held})')
+        return present
 
     def index(self) -> BagIndex:
         """Scan every file once (cached): topics, counts, times, damage."""
@@ -388,8 +461,8 @@ class BagReader:
                 for _ in _storage(path).read(scan, want_data=False):
                     pass
                 scans.append(scan)
-            problems = [f'{name}: listed in metadata.yaml but missing'
-                        for name in self.missing_files]
+            problems = self._problems + [f'{name}: listed in metadata.yaml but missing'
+                                         for name in self.missing_files]
             self._index = BagIndex(scans, problems)
             self._index.problems.extend(self._metadata_disagreements(self._index))
         return self._index

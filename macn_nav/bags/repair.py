@@ -10,23 +10,30 @@ from macn_nav.bags.writer import BagWriter, WriterOptions
 
 
 def check_bag(path) -> BagIndex:
-    """Scan a bag for damage; ``index.all_problems`` is empty for a healthy bag."""
-    reader = BagReader(path)
+    """
+    Scan a bag for damage; ``index.all_problems`` is empty for a healthy bag.
+
+    A metadata.yaml that cannot be used is damage too: the storage files are checked without it.
+    """
+    reader = BagReader(path, repairing=True)
     index = reader.index()
     if reader.metadata is None and reader.path.is_dir():
-        index.problems.append('no metadata.yaml (rosbag2 can reindex; rewrite_bag adds one)')
+        index.problems.append('no usable metadata.yaml (rosbag2 can reindex; a repaired copy has '
+                              'one)')
     return index
 
 
 def rewrite_bag(source, destination, options: WriterOptions = WriterOptions(),
-                topics: Optional[Iterable[str]] = None) -> BagMetadata:
+                topics: Optional[Iterable[str]] = None, repairing: bool = False) -> BagMetadata:
     """
     Copy every readable message of ``source`` (MCAP or db3, damaged or not) to a new MCAP bag.
 
-    This is both ``macn_bag check --repair`` and ``macn_bag convert``. Definitions come from the
-    source; when the source stored none (old db3 bags), the installed one is used if any.
+    This is both ``macn_bag check --repair`` (``repairing``: past a metadata.yaml that cannot be
+    used) and ``macn_bag convert``. Definitions come from the source; when the source stored
+    none (old db3 bags), the installed one is used if any. Nothing is written for a source that
+    is no bag.
     """
-    reader = BagReader(source)
+    reader = BagReader(source, repairing=repairing)
     index = reader.index()
     wanted = set(index.topics) if topics is None else set(topics)
     unknown = wanted - set(index.topics)

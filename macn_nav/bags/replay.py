@@ -31,11 +31,19 @@ class ReplayOptions:
     remap: Dict[str, str] = field(default_factory=dict)
     """Recorded topic -> topic to publish on."""
 
+    wait_for_subscribers_s: float = 5.0
+    """
+    Longest wait, before the first message, for subscribers to be ready for it; 0: no wait.
+
+    The default is longer than the 2.9 s that DDS discovery took here at worst (it depends on
+    DDS announcement periods); the wait ends as soon as every topic's subscribers are ready.
+    """
+
     def __post_init__(self):
         if not self.rate > 0.0:
             raise BagError(f'rate must be > 0, got {self.rate!r}')
-        if self.start_offset_s < 0.0 or self.clock_hz < 0.0:
-            raise BagError('start_offset_s and clock_hz must be >= 0')
+        if min(self.start_offset_s, self.clock_hz, self.wait_for_subscribers_s) < 0.0:
+            raise BagError('start_offset_s, clock_hz and wait_for_subscribers_s must be >= 0')
 
 
 CLOCK_TOPIC = '/clock'
@@ -90,11 +98,16 @@ def replay_schedule(reader: BagReader, options: ReplayOptions) -> Iterator[Repla
 class ReplayStats:
     """What a playback did; lateness is publish time minus scheduled time, seconds."""
 
-    published: int = 0
-    """Messages (not clock ticks) published."""
+    counts: Dict[str, int] = field(default_factory=dict)
+    """Messages (not clock ticks) published, per topic published on."""
 
     lateness: List[float] = field(default_factory=list)
     """Per published message."""
+
+    @property
+    def published(self) -> int:
+        """Messages (not clock ticks) published."""
+        return sum(self.counts.values())
 
 
 def run_replay(events: Iterable[ReplayEvent], publish: Callable[[ReplayEvent], None],
@@ -118,6 +131,6 @@ def run_replay(events: Iterable[ReplayEvent], publish: Callable[[ReplayEvent], N
             time.sleep(min(remaining, 0.05))
         publish(event)
         if event.message is not None:
-            stats.published += 1
+            stats.counts[event.topic] = stats.counts.get(event.topic, 0) + 1
             stats.lateness.append(time.monotonic() - deadline)
     return stats

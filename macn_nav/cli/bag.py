@@ -71,8 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--remap', type=_remap, nargs='+', default=[], metavar='FROM:=TO')
     replay.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0, metavar='HZ',
                         help='publish /clock at HZ (default 40 when given)')
-    replay.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='SECONDS',
-                        help='first wait up to SECONDS until every topic has a subscriber')
+    replay.add_argument(
+        '--wait-for-subscribers', type=float, default=ReplayOptions.wait_for_subscribers_s,
+        metavar='SECONDS', help='before the first message, wait up to SECONDS until every topic '
+        'has a subscriber and every subscribing node has discovered the player (default '
+        f'{ReplayOptions.wait_for_subscribers_s:g}; 0: do not wait)')
 
     info = commands.add_parser('info', help='duration, topics, types, counts, QoS')
     info.add_argument('bag')
@@ -141,8 +144,10 @@ def _check(args) -> int:
     for problem in problems:
         print(f'problem: {problem}')
     if args.repair:
-        metadata = rewrite_bag(args.bag, args.repair, _writer_options(args))
+        metadata = rewrite_bag(args.bag, args.repair, _writer_options(args), repairing=True)
         print(f'repaired copy {args.repair}: {metadata.message_count} messages')
+    elif problems:
+        print(f'to repair: macn_bag check {args.bag} --repair OUT')
     if not problems:
         print('OK')
     return 1 if problems else 0
@@ -185,9 +190,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         from macn_nav.nodes.bag_player import run as replay
         options = ReplayOptions(rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
                                 clock_hz=args.clock, topics=tuple(args.topics),
-                                remap=dict(args.remap))
-        return replay(args.bag, options, wait_for_subscribers_s=args.wait_for_subscribers,
-                      args=ros_args)
+                                remap=dict(args.remap),
+                                wait_for_subscribers_s=args.wait_for_subscribers)
+        return replay(args.bag, options, args=ros_args)
     except BagError as error:
         print(f'macn_bag {args.command}: {error}', file=sys.stderr)
         return 2
