@@ -4,18 +4,20 @@ Auxiliary tasks on the shared encoding (paper §II.B) and their bounded pseudo-r
 For a transition ``(s_t, a_t, r_t, s_{t+1})`` with encodings ``phi_t = phi(s_t)`` and
 ``phi_{t+1} = phi(s_{t+1})``:
 
-* SP, next-state prediction (eq. sp): ``phi_hat_{t+1} = SP(phi_t, a_t)``,
+* SP, next-state prediction (paper §II.B, eq. (9)): ``phi_hat_{t+1} = SP(phi_t, a_t)``,
   ``L_SP = 1/2 ||phi_hat_{t+1} - phi_{t+1}||^2``;
-* RP, reward prediction (eq. rp): ``r_hat_t = RP(phi_t, a_t, phi_{t+1})``,
+* RP, reward prediction (paper §II.B, eq. (11)): ``r_hat_t = RP(phi_t, a_t, phi_{t+1})``,
   ``L_RP = 1/2 (r_hat_t - r_t)^2``;
 * AP, action prediction: logits ``AP(phi_t, phi_{t+1})`` over the discrete actions,
   ``L_AP`` = cross-entropy against ``a_t``.
 
-Pseudo-rewards (no gradient, none from AP): ``r = L`` if ``-eta <= L <= eta`` else ``1.5``.
+Pseudo-rewards (no gradient, none from AP): ``r = L`` if ``-eta <= L <= eta`` else ``1.5``
+(paper §II.B, eqs. (10) and (12); the paper names both ``r_SP``, the second is ``r_RP``).
 SP sees the encoding as data only (``phi_t`` and the target ``phi_{t+1}`` are constants for it,
 so ``L_SP`` trains ``theta_SP`` alone): otherwise the encoder could zero ``L_SP``, and with it
 the exploration bonus, by collapsing ``phi`` instead of the predictor learning the transition.
-RP and AP train the shared encoder, as the paper's shared encoding intends.
+This departs from the paper, whose shared encoding (§II.B, Fig. 2) is trained through all
+three losses; RP and AP train the shared encoder, as the paper intends.
 """
 
 from typing import NamedTuple
@@ -25,20 +27,25 @@ from torch import nn
 from torch.nn import functional
 
 OUT_OF_BOUND_PSEUDO_REWARD = 1.5
-"""Pseudo-reward when the auxiliary loss leaves ``[-eta, eta]`` (paper eq. after sp and rp)."""
+"""
+Pseudo-reward when the auxiliary loss leaves ``[-eta, eta]``.
+
+Paper §II.B, eqs. (10) and (12): ``r_SP = L_SP if -eta_SP <= L_SP <= eta_SP else 1.5``, and
+likewise ``r_RP`` from ``L_RP`` and ``eta_RP``.
+"""
 
 
 class AuxiliaryLosses(NamedTuple):
     """Per-transition auxiliary losses, each of shape ``(N,)``, with gradient."""
 
     state_prediction: torch.Tensor
-    """``L_SP`` (eq. sp)."""
+    """``L_SP = 1/2 ||phi_hat(s_{t+1}) - phi(s_{t+1})||_2^2`` (paper §II.B, eq. (9))."""
 
     reward_prediction: torch.Tensor
-    """``L_RP`` (eq. rp)."""
+    """``L_RP = 1/2 (r_hat_t - r_t)^2`` (paper §II.B, eq. (11))."""
 
     action_prediction: torch.Tensor
-    """``L_AP``, cross-entropy."""
+    """``L_AP``, cross-entropy against ``a_t`` (paper §II.B, text; no numbered equation)."""
 
 
 def bounded_pseudo_reward(loss: torch.Tensor, bound: float,

@@ -1,4 +1,4 @@
-"""Model configuration and the four variants of the paper (§V: AC, AC+AR, MA+AC, MA+AC+AR)."""
+"""Model configuration and the four variants of the paper (§IV: AC, AC+AR, MA+AC, MA+AC+AR)."""
 
 from dataclasses import asdict, dataclass, fields
 import enum
@@ -20,7 +20,7 @@ class Variant(str, enum.Enum):
 
     @property
     def memory(self) -> bool:
-        """Whether the core is the DNC (paper MA); otherwise a plain LSTM (paper §V.B)."""
+        """Whether the core is the DNC (paper MA); otherwise a plain LSTM (paper §IV.B)."""
         return self in (Variant.MA_AC, Variant.MA_AC_AR)
 
     @property
@@ -43,7 +43,7 @@ class ModelConfig:
     """
     Sizes of every part of the MACN policy; saved in every checkpoint.
 
-    Defaults follow the paper where it gives a number (§V.A: 100 beams as 10 x 10, memory 64
+    Defaults follow the paper where it gives a number (§IV.A: 100 beams as 10 x 10, memory 64
     slots x word 8); the rest are chosen for a 10 x 10 local grid and a 1 ms forward pass.
     """
 
@@ -60,25 +60,35 @@ class ModelConfig:
     """Size of the shared encoding ``phi(s_t)`` used by actor-critic and auxiliary heads."""
 
     vi_iterations: int = 10
-    """``K``, value-iteration steps of the VI module (paper eq. VI, VIN)."""
+    """
+    ``K``, value-iteration steps of the VI module (paper §III.A, after VIN).
+
+    Each step is the backup ``V_{k+1}(s) = max_a [R(s, a) + gamma sum_{s'} f(s' | s, a) V_k(s')]``
+    of paper §III.A, eq. (15).
+    """
 
     vi_actions: int = 8
-    """Channels of the VI module's Q map: actions ``a`` of the local MDP ``M_t`` (eq. VI)."""
+    """Channels of the VI Q map: the actions ``a`` of the local MDP ``M_t`` (§III.A, eq. (15))."""
 
     vi_discount: float = 0.95
-    """Discount ``gamma`` inside the VI module (eq. VI); the learned kernel ``f`` is normalised."""
+    """
+    Discount ``gamma`` inside the VI module; the learned kernel ``f`` is normalised.
+
+    The ``gamma`` of ``R(s, a) + gamma sum_{s'} f(s' | s, a) V_k(s')`` in paper §III.A, eq. (15);
+    the paper gives no value for it (§IV: VI settings as in MACN).
+    """
 
     value_pool: int = 2
-    """Max-pool window that subsamples the value map to the local value map (paper §V.A)."""
+    """Max-pool window that subsamples the value map to the local value map (paper §IV.A)."""
 
     controller_size: int = 128
     """Hidden units of the LSTM: the DNC controller, or the core of non-memory variants."""
 
     memory_slots: int = 64
-    """``N``, rows of the DNC external memory ``M`` (paper §V.A: 64)."""
+    """``N``, rows of the DNC external memory ``M`` (paper §IV.A: 64)."""
 
     word_size: int = 8
-    """``W``, width of one memory word (paper §V.A: 8)."""
+    """``W``, width of one memory word (paper §IV.A: 8)."""
 
     read_heads: int = 2
     """``R``, DNC read heads ``w^{r,i}``."""

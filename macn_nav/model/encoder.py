@@ -1,15 +1,20 @@
 """
-Scan encoder (paper §V.A): the reshaped scan -> ``phi(s_t)``, reward map and transition kernel.
+Scan encoder (paper §IV.A): the reshaped scan -> ``phi(s_t)``, reward map and transition kernel.
 
 The encoder sees one scan as an ``m x n`` image (paper: 10 x 10, "without any loss in spatial
 information"). Two 3x3 convolutions produce a feature map; from it come
 
-* ``phi(s_t)``: the encoding shared by the actor-critic and every auxiliary head (eq. acenc),
-  squashed into ``[-1, 1]`` (tanh) so that ``L_SP`` cannot grow by inflating the encoding and
-  stays on the scale of its bound ``eta_SP``,
-* ``R_bar``: a one-channel reward map over the local grid, the ``R(s, a)`` of eq. VI,
+* ``phi(s_t)``: the encoding shared by the actor-critic and every auxiliary head (paper §II.A,
+  eq. (8), ``L^enc_AC = E_t[log pi_theta(a_t | phi(s_t)) A_t - alpha (V_theta(phi(s_t))
+  - V_t^targ)^2 + beta S[pi_theta](phi(s_t))]``; actor and critic read it through the core,
+  as in §IV.A), squashed into ``[-1, 1]`` (tanh) so that ``L_SP`` cannot grow by inflating
+  the encoding and stays on the scale of its bound ``eta_SP``,
+* ``R_bar``: a one-channel reward map over the local grid, the ``R(s, a)`` of the VI backup
+  ``V_{k+1}(s) = max_a [R(s, a) + gamma sum_{s'} f(s' | s, a) V_k(s')]`` (paper §III.A,
+  eq. (15)), the same ``R_bar(s)`` for every ``a``,
 * ``f``: for each VI action a 3x3 transition kernel, a distribution over the neighbouring cells
-  (softmax over the 9 offsets), the ``f(s' | s, a)`` of eq. VI, produced from ``phi(s_t)``.
+  (softmax over the 9 offsets), the ``f(s' | s, a)`` of that backup, produced from
+  ``phi(s_t)``.
 """
 
 from typing import NamedTuple

@@ -2,7 +2,7 @@
 Differentiable neural computer (DNC, Graves et al. 2016), the memory of the MA variants.
 
 An LSTM controller emits, every step, an interface vector that drives an external memory
-``M`` of ``N`` slots x ``W`` words (paper §V.A: 64 x 8) through
+``M`` of ``N`` slots x ``W`` words (paper §IV.A: 64 x 8) through
 
 * content addressing ``C(M, k, beta) = softmax(beta * cos(M[j], k))`` for reads and writes,
 * usage-based dynamic allocation: usage

@@ -1,12 +1,16 @@
 """
-The MACN actor-critic policy (paper §IV, Fig. arch) for the four variants.
+The MACN actor-critic policy (paper §III.B and §IV.A, Fig. 3) for the four variants.
 
 Per step ``t`` and sequence ``b`` of a batch ``B``::
 
     scan (beams,) -> reshape m x n -> encoder -> phi(s_t), R_bar, f
-    R_bar, f -> VI module (K steps, eq. VI) -> V -> max-pool -> local value map v_t
+    R_bar, f -> VI module (K steps, §III.A) -> V -> max-pool -> local value map v_t
     x_t = [phi(s_t), v_t] -> core (LSTM, or DNC for MA variants) -> dense -> actor pi(a | .)
                                                                           -> critic V(.)
+
+where each VI step is the backup
+``V_{k+1}(s) = max_a [R(s, a) + gamma sum_{s'} f(s' | s, a) V_k(s')]`` of paper §III.A,
+eq. (15), with ``R(s, a) = R_bar(s)`` (:mod:`macn_nav.model.value_iteration`).
 
 The recurrent state (:class:`LSTMState` or :class:`DNCState`) is reset wherever
 ``episode_start`` is true, *before* the step consumes the scan. ``act`` is the inference path

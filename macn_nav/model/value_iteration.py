@@ -1,14 +1,21 @@
 """
-Value-iteration module (paper §III.A, eq. VI, after VIN): K steps of convolution + channel max.
+Value-iteration module (paper §III.A, after VIN): K steps of convolution + channel max.
 
-One step is the Bellman backup of eq. VI on the local grid,
+One step is the Bellman backup of paper §III.A, eq. (15),
+``V_{k+1}(s) = max_a [R(s, a) + gamma sum_{s'} f(s' | s, a) V_k(s')]``, on the local grid,
+in two parts,
 
     Q_k(s, a) = R(s, a) + gamma * sum_{s'} f(s' | s, a) V_k(s'),    V_{k+1}(s) = max_a Q_k(s, a),
 
-where the sum over neighbours is a 3x3 convolution (eq. winConv) with the transition kernel
-``f(. | ., a)``, and cells beyond the grid have value 0 (zero padding). ``V_0 = 0``, so after
-``K`` steps ``V_K`` is the K-step optimal value. Each scan brings its own kernel, so the
-convolution is grouped by sample.
+where the sum over neighbours is a 3x3 convolution with the transition kernel
+``f(. | ., a)`` (the windowed convolution ``V(x) = sum_{k=x-w}^{x+w} V(k) f(k)`` of paper
+§III.A, eq. (16), with ``w = 1``), and cells beyond the grid have value 0 (zero padding).
+``V_0 = 0``, so after ``K`` steps ``V_K`` is the K-step optimal value. Each scan brings its
+own kernel, so the convolution is grouped by sample.
+
+The paper prints ``V_k(s)``, not ``V_k(s')``, inside the sum of eq. (15) (and in the sentence
+after eq. (16)); as ``sum_{s'} f(s' | s, a) = 1`` that would drop ``f`` from the backup, so
+this module uses the ``V_k(s')`` of VIN and of standard value iteration.
 """
 
 from typing import NamedTuple
@@ -30,7 +37,12 @@ class ValueMaps(NamedTuple):
 
 
 class ValueIteration(nn.Module):
-    """K iterations of eq. VI; no parameters of its own (``R`` and ``f`` come from the encoder)."""
+    """
+    K value-iteration backups (paper §III.A, eq. (15)); no parameters of its own.
+
+    ``V_{k+1}(s) = max_a [R(s, a) + gamma sum_{s'} f(s' | s, a) V_k(s')]``, where ``R`` and
+    ``f`` come from the encoder.
+    """
 
     def __init__(self, iterations: int, discount: float):
         super().__init__()
@@ -41,7 +53,7 @@ class ValueIteration(nn.Module):
 
     def forward(self, reward: torch.Tensor, kernel: torch.Tensor) -> ValueMaps:
         """
-        Run eq. VI.
+        Run ``K`` backups of paper §III.A, eq. (15) from ``V_0 = 0``.
 
         :param reward: ``R(s, a)``, shape ``(N, A, H, W)``, or ``(N, 1, H, W)`` for ``R(s)``.
         :param kernel: ``f(s' | s, a)`` as cross-correlation weights, shape ``(N, A, k, k)``

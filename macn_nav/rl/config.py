@@ -1,4 +1,4 @@
-"""Hyper-parameters of the A2C + auxiliary-reward update (paper §II, defaults from §V.A)."""
+"""Hyper-parameters of the A2C + auxiliary-reward update (paper §II, defaults from §IV.A)."""
 
 from dataclasses import asdict, dataclass, fields
 import math
@@ -16,13 +16,19 @@ class A2CConfig:
     """``T``, steps per rollout and the horizon of the n-step returns (paper: 30-step returns)."""
 
     discount: float = 0.95
-    """``gamma``, discount of the returns (paper §V.A: 0.95)."""
+    """``gamma``, discount of the returns (paper §IV.A: 0.95)."""
 
     value_coefficient: float = 0.5
-    """``alpha``, weight of the value error ``(V_theta(s_t) - V_t^targ)^2`` in eq. ac (0.5)."""
+    """
+    ``alpha``, weight of the value error ``(V_theta(s_t) - V_t^targ)^2`` (paper §IV.A: 0.5).
+
+    In the actor-critic objective that the paper maximises (§II.A, eq. (7)),
+    ``L_AC = E_t[log pi_theta(a_t | s_t) A_t - alpha (V_theta(s_t) - V_t^targ)^2
+    + beta S[pi_theta](s_t)]``.
+    """
 
     entropy_coefficient: float = 0.01
-    """``beta``, weight of the entropy bonus ``S[pi_theta](s_t)`` in eq. ac (0.01)."""
+    """``beta``, weight of the entropy bonus ``S[pi_theta](s_t)`` in ``L_AC`` (§IV.A: 0.01)."""
 
     state_prediction_weight: float = 0.2
     """``lambda_SP``, weight of ``L_SP`` in ``L_total`` (paper: 0.2)."""
@@ -53,7 +59,7 @@ class A2CConfig:
     """
 
     learning_rate: float = 1e-4
-    """Adam step size (paper §V.A: 0.0001)."""
+    """Adam step size (paper §IV.A: 0.0001)."""
 
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (not given in the paper; the usual A2C value)."""

@@ -5,15 +5,21 @@ For a rollout of ``T x B`` transitions the update
 
 1. recomputes the policy from the rollout's saved recurrent state (:meth:`MACNPolicy.unroll`);
 2. for AR variants, evaluates SP / RP / AP on ``(phi(s_t), a_t, r_t, phi(s_{t+1}))`` and forms
-   the trained reward ``r_t + r_SP + r_RP`` (pseudo-rewards bounded by ``eta``, no gradient);
+   the trained reward ``r_t + r_SP + r_RP`` (pseudo-rewards bounded by ``eta``, no gradient;
+   paper §II.B, eq. (14) prints ``r_t + r_SP + r_AP``, but its text gives AP no pseudo-reward:
+   the second term is the reward-prediction one of eq. (12), which the paper also calls
+   ``r_SP``);
 3. computes the n-step returns ``V_t^targ`` of the trained reward times ``reward_scale``,
    bootstrapped from ``V(s_T)`` and the advantage
    ``A_t = V_t^targ - V(s_t)`` (no gradient through the target);
 4. minimises ``L_total = L_AC + lambda_SP L_SP + lambda_RP L_RP + lambda_AP L_AP`` with
    ``L_AC = -E[log pi(a_t | s_t) A_t] + alpha E[(V(s_t) - V_t^targ)^2] - beta E[S[pi](s_t)]``,
-   the negated objective of eq. ac / acenc; plus ``lambda_IM L_IM``, the cross-entropy to a
-   scripted expert's actions, when the rollout carries them and ``lambda_IM > 0`` (an
-   imitation warm start, not in the paper);
+   the negated objective that the paper maximises, ``L^enc_AC = E_t[log pi(a_t | phi(s_t)) A_t
+   - alpha (V(phi(s_t)) - V_t^targ)^2 + beta S[pi](phi(s_t))]`` (paper §II.A, eq. (8): eq. (7)
+   with the state read through the encoding ``phi(s_t)``). Paper §II.B, eq. (13) writes
+   ``min L_total = L^enc_AC + ...`` without the minus, a sign slip against eq. (8). Plus
+   ``lambda_IM L_IM``, the cross-entropy to a scripted expert's actions, when the rollout
+   carries them and ``lambda_IM > 0`` (an imitation warm start, not in the paper);
 5. clips the global gradient norm and takes one Adam step, unless the loss or any gradient is
    non-finite: then nothing is applied (weights and optimizer state stay as they were) and
    :class:`UpdateStats` says why.
