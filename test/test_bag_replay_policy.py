@@ -108,4 +108,4 @@ def test_policy_started_with_the_player_gets_every_scan(launch, ros_node, tmp_pa
     ros_node.node.create_subscription(String, GATE, lambda message: None, 10)
     play_to_the_end(ros_node, player, decisions, SCANS)
     assert [d.scan_stamp[0] * 10 ** 9 + d.scan_stamp[1] for d in decisions] == stamps
-    assert 'played 40 messages (/scan 40)' in player.log()
+    assert 'played 40 messages; ' in player.log() and 'per topic: /scan 40' in player.log()

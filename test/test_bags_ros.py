@@ -188,7 +188,7 @@ def test_replay_by_default_waits_until_subscribers_started_first_get_message_1(
     ros_node.spin_until(lambda: len(reliable) == len(best_effort) == 20, timeout=5.0)
     assert [m.data for m in reliable] == [str(i) for i in range(20)], player.log()
     assert [m.data for m in best_effort] == [str(i) for i in range(20)], player.log()
-    assert 'played 40 messages (/best_effort 20, /reliable 20)' in player.log()
+    assert 'per topic: /best_effort 20, /reliable 20' in player.log()
     assert 'playing anyway' not in player.log()
 
 
@@ -205,6 +205,7 @@ def test_replay_summary_counts_what_was_published_and_names_what_was_not(launch,
     player = launch(BAG + ['replay', str(bag), '--wait-for-subscribers', '0'], name='player')
     assert player.process.wait(timeout=60.0) == 0, player.log()
     summary = player.wait_for_line(r'played .*').group(0)
-    assert summary.startswith('played 3 messages (/chatter 3); lateness p99 ')
+    assert summary.startswith('played 3 messages; lateness p99 ')
+    assert '; per topic: /chatter 3; not played: ' in summary
     assert summary.endswith('; not played: /alien (2 messages: alien_msgs/msg/Thing is not '
                             "installed (No module named 'alien_msgs'))")

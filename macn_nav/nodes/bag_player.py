@@ -165,8 +165,8 @@ def summary(stats: ReplayStats, skipped: Dict[str, str], counts: Dict[str, int])
     late = sorted(stats.lateness) or [0.0]
     p99 = late[min(len(late) - 1, int(0.99 * len(late)))]
     per_topic = ', '.join(f'{topic} {count}' for topic, count in sorted(stats.counts.items()))
-    line = (f'played {stats.published} messages ({per_topic or "none"}); lateness p99 '
-            f'{p99 * 1e3:.2f} ms, max {late[-1] * 1e3:.2f} ms')
+    line = (f'played {stats.published} messages; lateness p99 {p99 * 1e3:.2f} ms, max '
+            f'{late[-1] * 1e3:.2f} ms; per topic: {per_topic or "none"}')
     if skipped:
         line += '; not played: ' + ', '.join(
             f'{topic} ({counts.get(topic, 0)} messages: {reason})'
