@@ -1,5 +1,5 @@
 """
-The discrete action set: a constant forward speed plus one of N angular rates (paper §V).
+The discrete action set: a constant forward speed plus one of N angular rates (paper §IV).
 
 An action index ``i`` means the command ``(linear.x, angular.z) = (forward_speed,
 angular_rates[i])``, held for one control period. Twists are handled as plain numbers here so that

@@ -3,7 +3,7 @@ The policy at batch 1 on a robot: recurrent state, episode starts, weight hot-sw
 
 :class:`Controller` is what ``policy_node`` calls every control period with the newest scan's
 model input. It owns the recurrent state of the current episode, resets it at an episode start
-(paper §IV: the memory holds one episode), and swaps in new weights either at the next episode
+(paper §III.B: the memory holds one episode), and swaps in new weights either at the next episode
 start (the default: an episode is never driven by two policies) or at once (after the decision in
 progress, with a fresh memory). Weights whose action count or scan spec differ from the running
 ones are refused, since the node's parameters were validated against those.

@@ -1,5 +1,5 @@
 """
-The Scarab robot's physical figures (paper §V, DESIGN §4), shared by the robot and the simulator.
+The Scarab robot's physical figures (paper §IV, DESIGN §4), shared by the robot and the simulator.
 
 The goal checker takes its collision threshold from here, the map worlds their footprint check
 and :mod:`sim_bridge` the body, lidar mount and control period it simulates.
@@ -25,7 +25,7 @@ class ScarabConfig:
     """Mass in kg (Scarab: 8 kg); recorded on the pybullet body, the motion is kinematic."""
 
     control_period: float = 0.1
-    """Seconds each (linear, angular) command is held: one environment step (10 Hz, §V)."""
+    """Seconds each (linear, angular) command is held: one environment step (10 Hz, paper §IV)."""
 
     lidar_height: float = 0.15
     """Height of the scan plane above the floor in metres."""

@@ -1,7 +1,7 @@
 """
 Lidar adapter: the fields of any ``sensor_msgs/LaserScan`` -> the model's fixed input.
 
-The model always sees ``ScanSpec.beams`` numbers in ``[0, 1]`` (paper §IV: a 100-point scan later
+The model always sees ``ScanSpec.beams`` numbers in ``[0, 1]`` (paper §IV.A: a 100-point scan later
 reshaped to 10 x 10). Output beam ``i`` covers the angular bin centred on
 ``ScanSpec.angles()[i]`` (angles in the sensor frame, counter-clockwise, 0 straight ahead, as in
 REP 103), of width ``fov / beams``. Each bin takes the *nearest* usable reading of the source

@@ -123,7 +123,7 @@ class WorldTask:
 
     goal_reward: float
     """
-    Reward for reaching the goal (paper §V: 500 on circuit and levine_world, 1000 on
+    Reward for reaching the goal (paper §IV.B: 500 on circuit and levine_world, 1000 on
     circuit2)."""
 
     start_region: Optional[StartRegion] = None

@@ -17,6 +17,6 @@ ENV_IDS = {
 
 for _env_id, _kwargs in ENV_IDS.items():
     if _env_id not in gymnasium.registry:
-        # Truncation is the env's own (500 steps, paper §V); no TimeLimit wrapper on top.
+        # Truncation is the env's own (500 steps, paper §IV); no TimeLimit wrapper on top.
         gymnasium.register(_env_id, entry_point='sim_bridge.env:ScarabNavEnv', kwargs=_kwargs,
                            max_episode_steps=None)

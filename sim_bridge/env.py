@@ -3,7 +3,7 @@ Gymnasium environments: :class:`ScarabNavEnv` (one robot) and :class:`VectorScar
 
 Observation: the model input of the 100-beam scan, float32 ``(100,)`` in [0, 1] (see
 :mod:`sim_bridge.lidar`); action: ``Discrete(len(ActionSet))``; rewards and episode ends as in
-:mod:`sim_bridge.episodes` (paper §V). ``info``: ``pose`` (x, y, yaw), raw ``ranges`` (REP 117),
+:mod:`sim_bridge.episodes` (paper §IV). ``info``: ``pose`` (x, y, yaw), raw ``ranges`` (REP 117),
 ``outcome`` in {'goal', 'collision', 'timeout', None}, ``steps``, ``blocker``.
 """
 

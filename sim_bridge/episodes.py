@@ -1,7 +1,7 @@
 """
 The navigation task on B robots at once: actions, rewards, episode ends, randomisation.
 
-Per step (paper §V): each robot's action index becomes ``(forward_speed, angular_rate)`` from the
+Per step (paper §IV): each robot's action index becomes ``(forward_speed, angular_rate)`` from the
 :class:`~macn_nav.actions.ActionSet`, held for one control period. Reward ``r_t``: +1 for a step
 that ends without collision, plus the world's goal reward (500 or 1000) on the step that reaches
 the goal; a collision step earns 0 and ends the episode. Episode ends, checked in this order:
@@ -30,7 +30,7 @@ from sim_bridge.simulator import BulletWorld
 from sim_bridge.worlds import get_world, WorldSpec
 
 MAX_STEPS = 500
-"""Episode cap in steps (paper §V)."""
+"""Episode cap in steps (paper §IV)."""
 
 
 class EpisodeBatch:

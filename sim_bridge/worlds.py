@@ -51,7 +51,7 @@ class WorldSpec:
     """Obstacles present only in some episodes (circuit2's bookshelf)."""
 
     blocker_probability: float = 0.0
-    """Probability that ``blocker`` is present in an episode (circuit2: 0.4, paper §V)."""
+    """Probability that ``blocker`` is present in an episode (circuit2: 0.4, paper §IV.B)."""
 
     route: Waypoints = ()
     """Centre line from the start to the goal (:attr:`macn_nav.tasks.WorldTask.route`); empty

@@ -3,7 +3,7 @@ Memory works end to end: a T-maze solved by the MA variants, not by a memoryless
 
 The cue (which arm holds the goal) is visible only in the first observation; the decision is
 due ``CORRIDOR`` steps later at a junction that looks the same for both cues (the corridor /
-backtracking case of paper §IV.B). Training uses the real trainer and update code.
+backtracking case of paper §III.B). Training uses the real trainer and update code.
 """
 
 from macn_nav.model.config import ModelConfig

@@ -1,5 +1,5 @@
 """
-macn_train: train a MACN policy in the pybullet simulator (paper §V).
+macn_train: train a MACN policy in the pybullet simulator (paper §IV.B).
 
 One run per seed (:func:`macn_nav.training.loop.train`): ``--num-envs`` simulated Scarabs
 collect 30-step rollouts for the A2C (+AR) update of :mod:`macn_nav.rl` until ``--episodes``

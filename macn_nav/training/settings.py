@@ -60,7 +60,7 @@ class TrainSettings:
     """Simulator randomisation preset (``nominal``, ``reality_gap``, ...)."""
 
     episode_steps: int = 500
-    """Step cap of an episode (paper §V: 500); smaller only for smoke tests."""
+    """Step cap of an episode (paper §IV: 500); smaller only for smoke tests."""
 
     route_start_fraction: float = 0.0
     """Share of episodes that start at a uniformly drawn point of the world's ``route`` (its
@@ -92,10 +92,10 @@ class TrainSettings:
     """Episodes in the rolling success rate / reward (progress bar, CSV, best checkpoint)."""
 
     a2c: A2CConfig = field(default_factory=A2CConfig)
-    """Update hyper-parameters (paper §V.A: lr 1e-4, 30-step returns, gamma 0.95, ...)."""
+    """Update hyper-parameters (paper §IV.A: lr 1e-4, 30-step returns, gamma 0.95, ...)."""
 
     model: ModelConfig = field(default_factory=ModelConfig)
-    """Model sizes (paper §V.A: 100 beams as 10 x 10, DNC 64 x 8)."""
+    """Model sizes (paper §IV.A: 100 beams as 10 x 10, DNC 64 x 8)."""
 
     def __post_init__(self):
         Variant.parse(self.variant)
