@@ -1,4 +1,4 @@
-"""The VI module with hand-set transition kernels equals plain value iteration (paper §III.A, eq. (15))."""
+"""The VI module with hand-set kernels equals plain value iteration (paper §III.A, eq. (15))."""
 
 from macn_nav.model.config import ModelError
 from macn_nav.model.value_iteration import ValueIteration
