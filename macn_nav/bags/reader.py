@@ -51,7 +51,7 @@ class FileScan:
     counts: Dict[str, int] = field(default_factory=dict)
     """Readable messages per topic."""
 
-    first_time: int = 0
+    starting_time: int = 0
     """First log time, ns (0 when empty)."""
 
     last_time: int = 0
@@ -71,8 +71,8 @@ class FileScan:
     def add(self, topic: str, log_time: int):
         """Count one readable message."""
         if not self.message_count:
-            self.first_time = self.last_time = log_time
-        self.first_time = min(self.first_time, log_time)
+            self.starting_time = self.last_time = log_time
+        self.starting_time = min(self.starting_time, log_time)
         self.last_time = max(self.last_time, log_time)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
@@ -387,9 +387,9 @@ class BagIndex:
         return sum(scan.message_count for scan in self.files)
 
     @property
-    def start_time(self) -> int:
+    def starting_time(self) -> int:
         """First log time, ns."""
-        times = [scan.first_time for scan in self.files if scan.message_count]
+        times = [scan.starting_time for scan in self.files if scan.message_count]
         return min(times) if times else 0
 
     @property
@@ -484,15 +484,15 @@ class BagReader:
         return problems
 
     def messages(self, topics: Optional[Iterable[str]] = None,
-                 start_time: Optional[int] = None) -> Iterator[BagMessage]:
+                 starting_time: Optional[int] = None) -> Iterator[BagMessage]:
         """Messages of all files in log-time order, optionally only ``topics`` and from a time."""
         wanted = None if topics is None else set(topics)
         streams = [_storage(path).read(FileScan(path, ''), want_data=True, topics=wanted)
                    for path in self.files]
         merged = heapq.merge(*streams, key=lambda message: message.log_time)
-        if start_time is None:
+        if starting_time is None:
             return merged
-        return (message for message in merged if message.log_time >= start_time)
+        return (message for message in merged if message.log_time >= starting_time)
 
     def decoders(self) -> Tuple[Dict[str, Callable[[bytes], object]], Dict[str, str]]:
         """

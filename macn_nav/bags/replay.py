@@ -69,7 +69,7 @@ def replay_schedule(reader: BagReader, options: ReplayOptions) -> Iterator[Repla
     index = reader.index()
     if not index.message_count:
         return
-    t0 = index.start_time + round(options.start_offset_s * 1e9)
+    t0 = index.starting_time + round(options.start_offset_s * 1e9)
     span = (index.end_time - t0) / 1e9 / options.rate
     if span < 0:
         return
@@ -79,7 +79,7 @@ def replay_schedule(reader: BagReader, options: ReplayOptions) -> Iterator[Repla
     pass_start = 0.0
     while True:
         played = False
-        for message in reader.messages(topics, start_time=t0):
+        for message in reader.messages(topics, starting_time=t0):
             played = True
             wall = pass_start + (message.log_time - t0) / 1e9 / options.rate
             while period is not None and next_tick <= wall:

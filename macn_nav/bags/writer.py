@@ -81,7 +81,7 @@ class _OpenFile:
         self.schemas: Dict[str, int] = {}
         self.channels: Dict[str, int] = {}
         self.message_count = 0
-        self.first_time = 0
+        self.starting_time = 0
         self.last_time = 0
         self.chunk_start: Optional[int] = None
 
@@ -97,8 +97,8 @@ class _OpenFile:
              'topic_type_hash': topic.type_description_hash})
 
     def info(self) -> FileInfo:
-        return FileInfo(self.path.name, self.first_time if self.message_count else 0,
-                        self.last_time - self.first_time if self.message_count else 0,
+        return FileInfo(self.path.name, self.starting_time if self.message_count else 0,
+                        self.last_time - self.starting_time if self.message_count else 0,
                         self.message_count)
 
     def close(self, serialized_metadata: str):
@@ -173,8 +173,8 @@ class BagWriter:
                                  log_time if publish_time is None else publish_time,
                                  sequence=current.message_count)
         if not current.message_count:
-            current.first_time = log_time
-        current.first_time = min(current.first_time, log_time)
+            current.starting_time = log_time
+        current.starting_time = min(current.starting_time, log_time)
         current.last_time = max(current.last_time, log_time)
         current.message_count += 1
         self._counts[topic] += 1
@@ -186,7 +186,7 @@ class BagWriter:
         if options.max_bag_size and current.stream.tell() >= options.max_bag_size:
             return True
         return bool(options.max_bag_duration_s
-                    and log_time - current.first_time >= options.max_bag_duration_s * 1e9)
+                    and log_time - current.starting_time >= options.max_bag_duration_s * 1e9)
 
     def _finish_file(self) -> BagMetadata:
         metadata = self.metadata()
