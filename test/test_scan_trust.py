@@ -216,10 +216,10 @@ def test_a_scan_inside_the_view_is_refused_exactly_when_too_many_readings_are_bl
     ranges[order[invalid:invalid + too_close]] = rng.choice([0.0, 0.01, -math.inf],
                                                             size=too_close)
     increment = fov / (count - 1) * (-1 if clockwise else 1)
+    larger_limit = max(limits.max_invalid_share, limits.max_too_close_share)
     blind = (invalid == count or invalid / count > limits.max_invalid_share
              or too_close / count > limits.max_too_close_share
-             or (invalid + too_close) / count > max(limits.max_invalid_share,
-                                                     limits.max_too_close_share))
+             or (invalid + too_close) / count > larger_limit)
     try:
         scan_to_input(ranges, -(count - 1) * increment / 2, increment, 0.02, 5.6, SPEC,
                       limits=limits)
