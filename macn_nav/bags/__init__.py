@@ -21,9 +21,10 @@ Reading accepts what rosbag2 wrote: single files, split bags with or without ``m
 unfinished or damaged MCAP files (every intact chunk is used), and sqlite3 ``.db3`` bags, which are
 opened without ever writing beside the source.
 Modules: :mod:`.format` (constants, :class:`BagError`), :mod:`.qos`, :mod:`.interfaces` (message
-definitions, type hashes), :mod:`.metadata`, :mod:`.writer`, :mod:`.reader` (MCAP and sqlite3),
-:mod:`.repair` (check, rewrite) and :mod:`.replay` (timing). Every public name is importable from
-``macn_nav.bags`` itself.
+definitions, type hashes), :mod:`.metadata`, :mod:`.writer`, :mod:`.reader` (a bag of one or more
+files) over :mod:`.mcap_file` and :mod:`.sqlite_file` (one storage file each, yielding
+:mod:`.records`), :mod:`.repair` (check, rewrite) and :mod:`.replay` (timing). Every public name is
+importable from ``macn_nav.bags`` itself.
 """
 
 from macn_nav.bags.format import (
@@ -32,7 +33,8 @@ from macn_nav.bags.format import (
 from macn_nav.bags.interfaces import message_definition, normalize_type, type_description_hash
 from macn_nav.bags.metadata import BagMetadata, FileInfo, TopicInfo
 from macn_nav.bags.qos import playback_qos, qos_offers_from_yaml, qos_offers_to_yaml, QosOffer
-from macn_nav.bags.reader import BagIndex, BagMessage, BagReader, FileScan
+from macn_nav.bags.reader import BagIndex, BagReader
+from macn_nav.bags.records import BagMessage, FileScan
 from macn_nav.bags.repair import check_bag, rewrite_bag
 from macn_nav.bags.replay import (
     CLOCK_TOPIC, replay_schedule, ReplayEvent, ReplayOptions, ReplayStats, run_replay)

@@ -6,7 +6,8 @@ import time
 from typing import Callable, Dict, Iterable, Iterator, List, NamedTuple, Optional, Tuple
 
 from macn_nav.bags.format import BagError
-from macn_nav.bags.reader import BagMessage, BagReader
+from macn_nav.bags.reader import BagReader
+from macn_nav.bags.records import BagMessage
 
 
 @dataclass(frozen=True)
