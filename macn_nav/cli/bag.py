@@ -182,17 +182,17 @@ def main(argv: Optional[List[str]] = None) -> int:
                 return 2
             return 0
         if args.command == 'record':
-            from macn_nav.nodes.bag_recorder import RecordConfig, run as record
+            from macn_nav.nodes.bag_recorder import RecordConfig, record
             output = args.output or time.strftime('macn_bag_%Y_%m_%d-%H_%M_%S')
             config = RecordConfig(output=output, topics=tuple(args.topics or DEFAULT_TOPICS),
                                   all_topics=args.all, writer=_writer_options(args))
             return record(config, ros_args)
-        from macn_nav.nodes.bag_player import run as replay
+        from macn_nav.nodes.bag_player import play
         options = ReplayOptions(rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
                                 clock_hz=args.clock, topics=tuple(args.topics),
                                 remap=dict(args.remap),
                                 wait_for_subscribers_s=args.wait_for_subscribers)
-        return replay(args.bag, options, args=ros_args)
+        return play(args.bag, options, args=ros_args)
     except BagError as error:
         print(f'macn_bag {args.command}: {error}', file=sys.stderr)
         return 2

@@ -174,7 +174,7 @@ def summary(stats: ReplayStats, skipped: Dict[str, str], counts: Dict[str, int])
     return line
 
 
-def run(bag: str, options: ReplayOptions, args: Optional[List[str]] = None) -> int:
+def play(bag: str, options: ReplayOptions, args: Optional[List[str]] = None) -> int:
     """Play ``bag`` until its end (or SIGINT/SIGTERM); returns the exit code."""
     try:
         reader = BagReader(bag)

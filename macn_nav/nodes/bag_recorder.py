@@ -145,7 +145,7 @@ class BagRecorder(Node):
         return write
 
 
-def run(config: RecordConfig, args: Optional[List[str]] = None) -> int:
+def record(config: RecordConfig, args: Optional[List[str]] = None) -> int:
     """Record until SIGINT/SIGTERM; returns the exit code."""
     rclpy.init(args=args)
     try:

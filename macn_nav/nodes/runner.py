@@ -66,7 +66,7 @@ def node_help(node_factory, name: str) -> str:
     return '\n'.join(lines)
 
 
-def run(node_factory, args=None, name=None) -> int:
+def spin_node(node_factory, args=None, name=None) -> int:
     """
     Construct the node, spin it until a signal, shut it down; returns the exit code.
 
@@ -127,6 +127,6 @@ def main_for(node_factory, name=None):
     name = name or getattr(spec, 'name', getattr(module, '__name__', 'node')).rsplit('.', 1)[-1]
 
     def main(args=None):
-        sys.exit(run(node_factory, args, name))
+        sys.exit(spin_node(node_factory, args, name))
     main.__doc__ = f'Run {getattr(node_factory, "__name__", "the node")} until interrupted.'
     return main
