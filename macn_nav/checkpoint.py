@@ -21,8 +21,9 @@ Loading never unpickles (safetensors holds raw tensors only) and refuses with
 non-safetensors files (pickles, ``torch.save`` archives), a digest mismatch, NaN/Inf, unknown
 format versions, inconsistent metadata, and tensor names, shapes or dtypes that do not match
 the model the metadata describes. Nothing is changed by a refused load, so a running policy
-keeps running. Saving writes a temporary file beside the target, fsyncs it and renames it
-over the target (atomic on POSIX), so readers see the old or the new file, never half a file.
+keeps running. Saving is atomic (:func:`macn_nav.atomic.write_atomically`: a temporary file
+beside the target, fsynced and renamed over it), so readers see the old or the new file, never
+half a file.
 """
 
 from dataclasses import dataclass, field
@@ -31,10 +32,10 @@ import json
 import os
 from pathlib import Path
 import struct
-import tempfile
 from typing import Dict, NamedTuple, Tuple
 
 from macn_nav.actions import ActionSet, ActionSetError
+from macn_nav.atomic import write_atomically
 from macn_nav.model.config import ModelConfig, ModelError, Variant
 from macn_nav.model.policy import build_policy, MACNPolicy
 from macn_nav.scan import ScanError, ScanSpec
@@ -47,9 +48,6 @@ FORMAT_VERSION = 1
 METADATA_KEY = 'macn_nav'
 MAX_FILE_BYTES = 1 << 30
 """Files above 1 GiB are refused before reading (a policy is a few MiB)."""
-
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)  # read once at import: changing it later would race with other threads
 
 POLICY_PREFIX = 'policy/'
 OPTIMIZER_PREFIX = 'optimizer/'
@@ -127,29 +125,10 @@ def _write(path, metadata: dict, tensors: Dict[str, torch.Tensor]) -> Path:
         blob = save_safetensors(tensors, metadata={METADATA_KEY: json.dumps(metadata)})
     except (TypeError, ValueError) as error:
         raise CheckpointError(f'cannot serialise checkpoint: {error}') from error
-    target = Path(path)
     try:
-        handle = tempfile.NamedTemporaryFile(dir=target.parent, prefix=f'.{target.name}.',
-                                             suffix='.tmp', delete=False)
+        return write_atomically(path, blob)
     except OSError as error:
-        raise CheckpointError(f'cannot write {target}: {error}') from error
-    try:
-        with handle:
-            handle.write(blob)
-            handle.flush()
-            # NamedTemporaryFile is private (0600); a checkpoint is as readable as any new file.
-            os.fchmod(handle.fileno(), 0o666 & ~_UMASK)
-            os.fsync(handle.fileno())
-        os.replace(handle.name, target)
-    except OSError as error:
-        Path(handle.name).unlink(missing_ok=True)
-        raise CheckpointError(f'cannot write {target}: {error}') from error
-    directory = os.open(target.parent, os.O_RDONLY)
-    try:
-        os.fsync(directory)
-    finally:
-        os.close(directory)
-    return target
+        raise CheckpointError(f'cannot write {path}: {error}') from error
 
 
 def save_checkpoint(path, policy: MACNPolicy, meta: CheckpointMeta = CheckpointMeta()) -> Path:

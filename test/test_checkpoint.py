@@ -1,10 +1,14 @@
-"""Checkpoints: bit-exact round trips and refusal of every kind of bad file."""
+"""Checkpoints: bit-exact round trips, refusal of every kind of bad file, the atomic write."""
 
 import json
+import os
+from pathlib import Path
 import pickle
+import stat
 import struct
 
 from macn_nav.actions import ActionSet
+from macn_nav.atomic import write_atomically
 from macn_nav.checkpoint import (CheckpointError, CheckpointMeta, load_checkpoint,
                                  load_training_state, save_checkpoint, save_training_state)
 from macn_nav.model.config import ModelConfig
@@ -59,6 +63,64 @@ def test_save_is_atomic_and_leaves_no_temporary_files(tmp_path, policy, saved):
     save_checkpoint(saved, other, META)
     assert [path.name for path in tmp_path.iterdir()] == ['policy.safetensors']
     assert_same_weights(load_checkpoint(saved)[0], other)
+
+
+def test_a_failed_save_is_a_checkpoint_error_and_keeps_the_old_file(
+        tmp_path, policy, saved, monkeypatch):
+    before = saved.read_bytes()
+    monkeypatch.setattr('macn_nav.atomic.os.replace', fail_with_disk_full)
+    with pytest.raises(CheckpointError, match=f'cannot write {saved}: .*No space left'):
+        save_checkpoint(saved, build_policy('ma_ac_ar', SMALL, 3, seed=4), META)
+    assert saved.read_bytes() == before
+    assert [path.name for path in tmp_path.iterdir()] == ['policy.safetensors']
+    with pytest.raises(CheckpointError, match='cannot write'):
+        save_checkpoint(tmp_path / 'missing' / 'p.safetensors', policy, META)
+
+
+def fail_with_disk_full(*args):
+    raise OSError(28, 'No space left on device')
+
+
+def test_the_atomic_write_syncs_the_file_renames_it_then_syncs_the_directory(
+        tmp_path, monkeypatch):
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(descriptor):
+        kind = 'dir' if stat.S_ISDIR(os.fstat(descriptor).st_mode) else 'file'
+        events.append(f'fsync {kind}')
+        real_fsync(descriptor)
+
+    def replace(source, target):
+        beside = Path(source).parent == Path(target).parent
+        events.append('rename from the same folder' if beside else 'rename from elsewhere')
+        real_replace(source, target)
+    monkeypatch.setattr('macn_nav.atomic.os.fsync', fsync)
+    monkeypatch.setattr('macn_nav.atomic.os.replace', replace)
+    target = write_atomically(tmp_path / 'state.json', '{"é": 1}')
+    assert events == ['fsync file', 'rename from the same folder', 'fsync dir']
+    assert target == tmp_path / 'state.json' and target.read_text() == '{"é": 1}'
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
+
+
+@pytest.mark.parametrize('content', [b'\x00bytes', 'text', lambda handle: handle.write(b'fn')])
+def test_the_atomic_write_takes_bytes_text_or_a_writer(tmp_path, content):
+    path = write_atomically(tmp_path / 'f', content)
+    assert path.read_bytes() in (b'\x00bytes', b'text', b'fn')
+    assert [item.name for item in tmp_path.iterdir()] == ['f']
+
+
+def test_a_failing_writer_leaves_the_old_file_and_no_temporary_one(tmp_path):
+    path = write_atomically(tmp_path / 'f', b'old')
+
+    def half_then_fail(handle):
+        handle.write(b'ne')
+        raise ValueError('cannot serialise')
+    with pytest.raises(ValueError, match='cannot serialise'):
+        write_atomically(path, half_then_fail)
+    assert path.read_bytes() == b'old' and [item.name for item in tmp_path.iterdir()] == ['f']
 
 
 def test_truncated_files_are_refused(saved):
