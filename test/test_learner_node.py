@@ -11,7 +11,10 @@ from geometry_msgs.msg import Twist
 from macn_nav.checkpoint import load_checkpoint, load_training_state
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
                              WEIGHTS_TOPIC, WeightsUpdate)
-from macn_nav.learning import EpisodeData, FineTuner, LearnerConfig, LearnerStore
+from macn_nav.finetune.config import LearnerConfig
+from macn_nav.finetune.episodes import EpisodeData
+from macn_nav.finetune.store import LearnerStore
+from macn_nav.finetune.tuner import FineTuner
 from macn_nav.nodes.learner_node import bag_main
 from macn_nav.nodes.topics import latched_qos
 from macn_nav.scan import ScanSpec
@@ -21,6 +24,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 import torch
+import yaml
 
 from checkpoints import write_checkpoint  # noqa: I100 - test helper module
 
@@ -121,30 +125,47 @@ def checkpoint(tmp_path):
     return write_checkpoint(tmp_path / 'initial.safetensors', version='test-v1')
 
 
-def start_stack(launch, checkpoint, output_dir, *learner_parameters):
+def start_stack(launch, checkpoint, output_dir, *learner_arguments):
     """Start policy and learner side by side (their start-ups overlap), wait for both."""
     policy = launch([sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args', '-p',
                      f'checkpoint:={checkpoint}'], name='policy_node')
-    learner = start_learner(launch, checkpoint, output_dir, *learner_parameters, ready=False)
+    learner = start_learner(launch, checkpoint, output_dir, *learner_arguments, ready=False)
     policy.wait_for_line('policy ready', timeout=30.0)
     learner.wait_for_line('learner ready', timeout=30.0)
     return {'policy': policy, 'learner': learner}
 
 
-def start_learner(launch, checkpoint, output_dir, *parameters, ready=True):
+def start_learner(launch, checkpoint, output_dir, *arguments, ready=True):
+    """``arguments``: more ROS arguments (``-p NAME:=VALUE``, ``--params-file FILE``)."""
     argv = [sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
             '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={output_dir}',
-            '-p', 'gate.episodes:=1', '-p', 'end_grace:=0.2']
-    for parameter in parameters:
-        argv += ['-p', parameter]
+            '-p', 'gate.episodes:=1', '-p', 'end_grace:=0.2', *arguments]
     return launch(argv, name='learner_node', ready_line='learner ready' if ready else None)
+
+
+def start_recorder(launch, bag):
+    return launch([sys.executable, '-m', 'macn_nav.cli.bag', 'record', '-o', bag, '/scan',
+                   '/' + DECISION_TOPIC, '/' + EPISODE_TOPIC], name='recorder')
+
+
+def learn_bag(*arguments):
+    """Run ``macn_learn_bag`` in this process (it sets torch's thread count: restored here)."""
+    threads = torch.get_num_threads()
+    try:
+        return bag_main([str(argument) for argument in arguments])
+    finally:
+        torch.set_num_threads(threads)
+
+
+def weights_equal(first, second):
+    second = second.policy.state_dict()
+    return all(torch.equal(tensor, second[name])
+               for name, tensor in first.policy.state_dict().items())
 
 
 def test_transitions_match_decisions_and_the_update_is_hot_swapped_at_10_hz(
         launch, ros_node, checkpoint, tmp_path):
-    recorder = launch([sys.executable, '-m', 'macn_nav.cli.bag', 'record', '-o',
-                       tmp_path / 'bag', '/scan', '/' + DECISION_TOPIC, '/' + EPISODE_TOPIC],
-                      name='recorder')
+    recorder = start_recorder(launch, tmp_path / 'bag')
     stack = start_stack(launch, checkpoint, tmp_path / 'run')
     robot = Robot(ros_node)
     robot.wait_for_graph()
@@ -178,17 +199,43 @@ def test_transitions_match_decisions_and_the_update_is_hot_swapped_at_10_hz(
     stack['learner'].wait_for_line(r'episode 3 learned', timeout=30.0)
     assert recorder.stop(signal.SIGINT) == 0, recorder.log()
     live = load_training_state(tmp_path / 'run' / 'learner_state.safetensors')
-    threads = torch.get_num_threads()
-    try:
-        assert bag_main([str(tmp_path / 'bag'), '--checkpoint', str(checkpoint),
-                         '--output-dir', str(tmp_path / 'replay'), '--gate-episodes', '1']) == 0
-    finally:
-        torch.set_num_threads(threads)
+    assert learn_bag(tmp_path / 'bag', '--checkpoint', checkpoint, '--output-dir',
+                     tmp_path / 'replay', '--gate-episodes', '1') == 0
     replay = load_training_state(tmp_path / 'replay' / 'learner_state.safetensors')
-    assert replay.counters == live.counters
-    replayed = replay.policy.state_dict()
-    assert all(torch.equal(tensor, replayed[name])
-               for name, tensor in live.policy.state_dict().items())
+    assert replay.counters == live.counters and weights_equal(live, replay)
+
+
+def test_a_live_run_on_a_params_file_is_reproduced_from_its_bag_with_the_same_file(
+        launch, ros_node, checkpoint, tmp_path):
+    # Not the defaults, and value_coefficient, which learner_node once could not set at all.
+    params = tmp_path / 'learner.yaml'
+    params.write_text(yaml.safe_dump({'learner_node': {'ros__parameters': {
+        'discount': 0.9, 'reward_scale': 0.05, 'rollout_steps': 12, 'value_coefficient': 0.25,
+        'goal_reward': 200.0, 'gate': {'episodes': 1}, 'end_grace': 0.2}}}))
+    recorder = start_recorder(launch, tmp_path / 'bag')
+    stack = start_stack(launch, checkpoint, tmp_path / 'run', '--params-file', params)
+    robot = Robot(ros_node)
+    robot.wait_for_graph()
+    for topic in ('/scan', '/macn/decision'):
+        recorder.wait_for_line(f'subscribed to {topic}', timeout=20.0)
+    decided = robot.run_episode(3.0, 'goal')
+    stack['learner'].wait_for_line(r'episode 1 learned: goal .*: (\d+) of \1 updates applied',
+                                   timeout=30.0)
+    assert recorder.stop(signal.SIGINT) == 0, recorder.log()
+    live = load_training_state(tmp_path / 'run' / 'learner_state.safetensors')
+    # 12-step rollouts: one update per started 12 steps of the episode.
+    assert live.counters['updates'] == -(-len(decided) // 12) >= 2, live.counters
+
+    assert learn_bag(tmp_path / 'bag', '--config', params, '--checkpoint', checkpoint,
+                     '--output-dir', tmp_path / 'replay') == 0
+    replay = load_training_state(tmp_path / 'replay' / 'learner_state.safetensors')
+    assert replay.counters == live.counters and weights_equal(live, replay)
+    # The file's settings made the difference: the defaults learn other weights.
+    assert learn_bag(tmp_path / 'bag', '--checkpoint', checkpoint, '--output-dir',
+                     tmp_path / 'defaults', '--gate-episodes', '1') == 0
+    defaults = load_training_state(tmp_path / 'defaults' / 'learner_state.safetensors')
+    assert defaults.counters['updates'] < live.counters['updates']
+    assert not weights_equal(live, defaults)
 
 
 def test_a_nan_reward_publishes_nothing_and_the_learner_keeps_learning(

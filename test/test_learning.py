@@ -2,8 +2,10 @@
 
 from macn_nav.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
 from macn_nav.events import Decision, EpisodeEvent
-from macn_nav.learning import (episode_rewards, episode_rollouts, FineTuner, LearnerConfig,
-                               LearnerStore, LearningError, TransitionAssembler)
+from macn_nav.finetune.config import episode_rewards, GateConfig, LearnerConfig, LearningError
+from macn_nav.finetune.episodes import episode_rollouts, TransitionAssembler
+from macn_nav.finetune.store import LearnerStore
+from macn_nav.finetune.tuner import FineTuner
 from macn_nav.model import build_policy, ModelConfig
 from macn_nav.rl import A2CConfig
 import numpy as np
@@ -13,7 +15,7 @@ import torch
 SMALL = ModelConfig(encoder_channels=4, feature_size=8, vi_iterations=2, controller_size=16,
                     memory_slots=8, word_size=4, read_heads=1, dense_size=16, auxiliary_size=8)
 CONFIG = LearnerConfig(a2c=A2CConfig(rollout_steps=4, learning_rate=1e-3), goal_reward=50.0,
-                       gate_episodes=1)
+                       gate=GateConfig(episodes=1))
 UNIFORM = (0.2,) * 5
 
 
@@ -170,7 +172,7 @@ def test_updates_publish_a_loadable_checkpoint_after_the_initial_weights_are_sco
 
 
 def test_nothing_is_published_before_k_episodes_of_the_initial_weights(tmp_path, initial):
-    config = LearnerConfig(a2c=CONFIG.a2c, goal_reward=50.0, gate_episodes=2)
+    config = LearnerConfig(a2c=CONFIG.a2c, goal_reward=50.0, gate=GateConfig(episodes=2))
     tuner = FineTuner(LearnerStore(tmp_path / 'run'), config, initial)
     tuner.enqueue(run_episode(assembler(), 5)[0])
     assert tuner.learn_next().publication is None
@@ -179,7 +181,7 @@ def test_nothing_is_published_before_k_episodes_of_the_initial_weights(tmp_path,
 
 
 def test_non_finite_reward_skips_the_update_and_publishes_nothing(tmp_path, initial):
-    config = LearnerConfig(a2c=CONFIG.a2c, goal_reward=float('nan'), gate_episodes=1)
+    config = LearnerConfig(a2c=CONFIG.a2c, goal_reward=float('nan'), gate=CONFIG.gate)
     tuner = FineTuner(LearnerStore(tmp_path / 'run'), config, initial)
     before = weights_of(tuner.policy)
     source = TransitionAssembler(config)

@@ -1,8 +1,8 @@
 """
-``learner_node``: fine-tunes the policy's weights on the robot while it drives (paper §V).
+``learner_node``: fine-tunes the policy's weights on the robot while it drives (paper §IV.C).
 
 It listens to ``scan``, the policy's decisions (``macn/decision``) and the episode events
-(``macn/episode``); :mod:`macn_nav.learning` pairs each decision with its scan and turns each
+(``macn/episode``); :mod:`macn_nav.finetune` pairs each decision with its scan and turns each
 finished episode into the paper's rewards. A worker thread (never the policy's process, so its
 10 Hz period is untouched) runs the A2C + auxiliary-reward updates, saves a checkpoint
 atomically and publishes a :class:`~macn_nav.events.WeightsUpdate` (``update``, swapped at the
@@ -10,7 +10,9 @@ next episode start), or the last good weights (``rollback``) when the evaluation
 new ones do worse. Everything is persisted under ``output_dir``, so a restarted learner resumes
 where it stopped; a killed learner leaves the policy driving the weights it has.
 On a clean stop (SIGINT / SIGTERM) it hands the policy the best weights (``operator``) unless
-those already drive.
+those already drive. Its parameters are the fields of LearnerNodeSettings and LearnerConfig
+(``macn_nav.finetune.config``: names, defaults, descriptions, ranges), all listed in
+``params/learner.yaml``; ``macn_learn_bag --config`` reads the same file.
 """
 
 import argparse
@@ -22,16 +24,18 @@ from macn_nav.bags import BagError
 from macn_nav.checkpoint import CheckpointError
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
                              WEIGHTS_TOPIC, WeightsUpdate)
-from macn_nav.learning import (FineTuner, learn_from_bag, LearnerConfig, LearnerStore,
-                               LearningError)
-from macn_nav.learning import TransitionAssembler
+from macn_nav.finetune.config import LearnerConfig, LearnerNodeSettings, LearningError
+from macn_nav.finetune.episodes import TransitionAssembler
+from macn_nav.finetune.from_bag import learn_from_bag
+from macn_nav.finetune.parameters import build_settings, Parameter, parameters, read_params_file
+from macn_nav.finetune.store import LearnerStore
+from macn_nav.finetune.tuner import FineTuner
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input
-from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
 from macn_nav.nodes.runner import main_for
 from macn_nav.nodes.topics import latched_qos
-from macn_nav.rl.config import A2CConfig
 from macn_nav.scan import ACCEPT_EVERY_SCAN, ScanError
 from macn_nav.weights import default_checkpoint
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -39,8 +43,29 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 import torch
 
+SETTINGS = (LearnerNodeSettings, LearnerConfig)
+"""The dataclasses whose fields are the node's parameters (:mod:`macn_nav.finetune.parameters`)."""
 
-DEFAULTS = LearnerConfig()
+
+def descriptor(parameter: Parameter) -> ParameterDescriptor:
+    """Describe a settings parameter to ROS: its description and its range."""
+    result = ParameterDescriptor(description=parameter.description)
+    if parameter.bounds is not None:
+        low, high = parameter.bounds
+        if type(parameter.default) is int:
+            result.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+        else:
+            result.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                              to_value=float(high))]
+    return result
+
+
+def declare_settings(node):
+    """Declare a parameter per field of :data:`SETTINGS`; returns one instance of each."""
+    values = {parameter.name: node.declare_parameter(parameter.name, parameter.default,
+                                                     descriptor(parameter)).value
+              for cls in SETTINGS for parameter in parameters(cls)}
+    return build_settings(values, node.get_name(), SETTINGS)
 
 
 class LearnerNode(Node):
@@ -48,57 +73,13 @@ class LearnerNode(Node):
 
     def __init__(self):
         super().__init__('learner_node')
-        checkpoint = declare_text(self, 'checkpoint', '',
-                                  'Weights the policy starts with (the same file as its '
-                                  'checkpoint parameter); empty: the shipped circuit weights')
-        output_dir = declare_text(self, 'output_dir', 'runs/finetune',
-                                  'Directory of the learner state, published checkpoints, '
-                                  'best.safetensors and episodes.jsonl; resumed when present')
-        update = DEFAULTS.a2c
-        config = LearnerConfig(
-            a2c=A2CConfig(
-                rollout_steps=declare_int(self, 'rollout_steps', update.rollout_steps, 1, 1000,
-                                          'T: steps per update and return horizon (paper: 30)'),
-                discount=declare_float(self, 'discount', update.discount, 0.01, 1.0,
-                                       'gamma of the returns (paper: 0.95; the shipped '
-                                       'weights were trained with 0.99)'),
-                reward_scale=declare_float(self, 'reward_scale', update.reward_scale,
-                                           1e-6, 1e3,
-                                           'Factor on the rewards in the update; match the '
-                                           "weights' training (shipped: 0.01), or the critic's "
-                                           'scale is wrong and the first updates are large'),
-                learning_rate=declare_float(self, 'learning_rate', update.learning_rate,
-                                            1e-7, 1.0, 'Adam step size (paper: 1e-4)'),
-                max_grad_norm=declare_float(self, 'max_grad_norm', update.max_grad_norm,
-                                            1e-3, 100.0, 'Global gradient-norm clip')),
-            step_reward=declare_float(self, 'step_reward', DEFAULTS.step_reward, -1e4, 1e4,
-                                      'Reward of a step that ends alive (paper: +1)'),
-            goal_reward=declare_float(self, 'goal_reward', DEFAULTS.goal_reward, -1e6, 1e6,
-                                      'Reward added on reaching the goal (paper: 500 circuit, '
-                                      '1000 circuit2)'),
-            collision_reward=declare_float(self, 'collision_reward', DEFAULTS.collision_reward,
-                                           -1e6, 1e6, 'Reward of the colliding step'),
-            gate_episodes=declare_int(self, 'gate.episodes', DEFAULTS.gate_episodes, 1, 1000,
-                                      'K: episodes of new weights compared with K of the last '
-                                      'good ones'),
-            gate_return_margin=declare_float(self, 'gate.return_margin',
-                                             DEFAULTS.gate_return_margin, 0.0, 100.0,
-                                             'Roll back when the mean return drops by more '
-                                             'than this fraction'),
-            gate_success_margin=declare_float(self, 'gate.success_margin',
-                                              DEFAULTS.gate_success_margin, 0.0, 1.0,
-                                              'Roll back when the success rate drops by more '
-                                              'than this'))
-        self.end_grace = declare_float(self, 'end_grace', 0.5, 0.0, 10.0,
-                                       'Seconds to wait after an end event for late decisions')
-        self.publish_best_on_exit = declare_bool(
-            self, 'publish_best_on_exit', True,
-            'On a clean stop, hand the policy the best weights when others drive')
-        torch.set_num_threads(declare_int(self, 'torch_threads', 1, 1, 16,
-                                          'Threads torch may use for the updates'))
+        settings, config = declare_settings(self)
+        self.end_grace = settings.end_grace
+        self.publish_best_on_exit = settings.publish_best_on_exit
+        self.torch_threads = settings.torch_threads
 
-        self.tuner = FineTuner(LearnerStore(output_dir), config,
-                               checkpoint or default_checkpoint('circuit'))
+        self.tuner = FineTuner(LearnerStore(settings.output_dir), config,
+                               settings.checkpoint or default_checkpoint('circuit'))
         self.spec = self.tuner.meta.scan_spec
         self.assembler = TransitionAssembler(config)
         self.assembler.set_accepted_versions(self.tuner.accepted_versions)
@@ -122,7 +103,7 @@ class LearnerNode(Node):
                 self.announce(self.tuner.current_publication())
             self.wake.set()
         self.get_logger().info(f'learner ready: weights {self.tuner.version}, output '
-                               f'{self.tuner.store.directory}, gate K={config.gate_episodes}')
+                               f'{self.tuner.store.directory}, gate K={config.gate.episodes}')
 
     def on_scan(self, scan):
         try:
@@ -163,6 +144,9 @@ class LearnerNode(Node):
 
     def learn_forever(self):
         """Worker thread: learn from each queued episode, publish what the learner returns."""
+        # Here, not in __init__: OpenMP keeps the count per thread, and set in __init__ only, the
+        # updates of this thread summed floats otherwise than a one-thread replay of its bag.
+        torch.set_num_threads(self.torch_threads)
         while not self.stopping:
             self.wake.wait()
             self.wake.clear()
@@ -208,19 +192,28 @@ def bag_main(argv=None):
         'macn/episode as learner_node would have live (same weights, bit for bit, from the '
         'same starting weights and settings).')
     parser.add_argument('bag')
-    parser.add_argument('--checkpoint', required=True,
-                        help='the weights the recorded run started with')
+    parser.add_argument('--config', help="the live learner's params file (ros__parameters "
+                        'of learner_node, e.g. params/learner.yaml): its settings, checkpoint '
+                        'and torch_threads; the flags below override them')
+    parser.add_argument('--checkpoint', help='the weights the recorded run started with '
+                        "(default: the config's checkpoint; empty: the shipped circuit weights)")
     parser.add_argument('--output-dir', required=True, help='learner files, resumed if present')
-    parser.add_argument('--goal-reward', type=float, default=LearnerConfig.goal_reward)
-    parser.add_argument('--gate-episodes', type=int, default=LearnerConfig.gate_episodes)
-    parser.add_argument('--torch-threads', type=int, default=1,
+    parser.add_argument('--goal-reward', type=float)
+    parser.add_argument('--gate-episodes', type=int)
+    parser.add_argument('--torch-threads', type=int,
                         help="as the live learner's torch_threads (float sums depend on it)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.torch_threads)
+    flags = {name: value for name, value in (
+        ('checkpoint', args.checkpoint), ('goal_reward', args.goal_reward),
+        ('gate.episodes', args.gate_episodes), ('torch_threads', args.torch_threads))
+        if value is not None}
+    source = ' with '.join(filter(None, (args.config, 'the flags' if flags else None)))
     try:
-        tuner = FineTuner(LearnerStore(args.output_dir),
-                          LearnerConfig(goal_reward=args.goal_reward,
-                                        gate_episodes=args.gate_episodes), args.checkpoint)
+        values = read_params_file(args.config, 'learner_node') if args.config else {}
+        settings, config = build_settings({**values, **flags}, source or 'defaults', SETTINGS)
+        torch.set_num_threads(settings.torch_threads)
+        tuner = FineTuner(LearnerStore(args.output_dir), config,
+                          settings.checkpoint or default_checkpoint('circuit'))
         for result in learn_from_bag(args.bag, tuner):
             print(result.note, flush=True)
     except (LearningError, CheckpointError, BagError, OSError) as error:

@@ -1,51 +1,26 @@
 """
-Open-loop evaluation: a checkpoint run over the scans of a recorded run (ROS-free).
+Open-loop evaluation (``macn_bag evaluate``): a checkpoint run over a recorded run (ROS-free).
 
 Every recorded :class:`~macn_nav.events.Decision` names the exact scan it was computed from. The
 checkpoint under test sees those scans in the recorded order, with its memory reset wherever the
 recording says an episode started, and its action distribution is compared with the recorded
 one (from each recorded episode start on, until a decision whose scan the bag lacks, since the
-memory cannot be followed past it): the share
-of steps whose most likely action agrees, the mean total-variation distance
-between the two distributions, and the largest probability difference. Run with the weights that
-drove the recording, the distance is zero up to float rounding; run with others, it measures how
-far they would have acted differently on the same inputs.
+memory cannot be followed past it): the share of steps whose most likely action agrees, the mean
+total-variation distance between the two distributions, and the largest probability difference.
+Run with the weights that drove the recording, the distance is zero up to float rounding; run
+with others, it measures how far they would have acted differently on the same inputs. The bag
+is read by :func:`~macn_nav.finetune.recorded.read_run`, as for learning from it.
 """
 
 from collections import defaultdict
 import math
 
-from macn_nav.bags import BagReader
 from macn_nav.control import load_weights
-from macn_nav.events import Decision, DECISION_TOPIC, PayloadError
-from macn_nav.scan import ACCEPT_EVERY_SCAN, laserscan_fields, scan_to_input, ScanError
+from macn_nav.events import DECISION_TOPIC
+from macn_nav.finetune.config import LearningError
+from macn_nav.finetune.recorded import read_run, SCAN
 import numpy as np
 import torch
-
-
-class OfflineError(ValueError):
-    """A bag that holds nothing to evaluate."""
-
-
-def _recorded(bag_path, scan_topic):
-    reader = BagReader(bag_path)
-    decoders, undecodable = reader.decoders()
-    decision_topic = '/' + DECISION_TOPIC
-    for topic in (scan_topic, decision_topic):
-        if topic not in decoders:
-            reason = undecodable.get(topic, 'not in the bag')
-            raise OfflineError(f'{bag_path}: cannot read {topic} ({reason})')
-    scans, decisions, refused = {}, [], 0
-    for message in reader.messages(topics=[scan_topic, decision_topic]):
-        decoded = decoders[message.topic](message.data)
-        if message.topic == scan_topic:
-            scans[(int(decoded.header.stamp.sec), int(decoded.header.stamp.nanosec))] = decoded
-            continue
-        try:
-            decisions.append(Decision.from_json(decoded.data))
-        except PayloadError:
-            refused += 1
-    return scans, decisions, refused
 
 
 def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=1) -> dict:
@@ -56,10 +31,17 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
     float rounding of a forward pass, which the recurrent state carries on.
     """
     torch.set_num_threads(torch_threads)
-    scans, decisions, refused = _recorded(bag_path, scan_topic)
-    if not decisions:
-        raise OfflineError(f'{bag_path}: no decisions on /{DECISION_TOPIC}')
     weights = load_weights(checkpoint)
+    scans, decisions, refused = {}, [], 0
+    for record in read_run(bag_path, weights.spec, scan_topic, events=False):
+        if record.kind == SCAN:
+            scans[record.stamp] = record.value
+        elif record.value is None:
+            refused += 1
+        else:
+            decisions.append(record.value)
+    if not decisions:
+        raise LearningError(f'{bag_path}: no decisions on /{DECISION_TOPIC}')
     state = weights.policy.initial_state(1)
     compared = unmatched = unusable = agree = before_start = 0
     distances, largest = [], 0.0
@@ -75,18 +57,14 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
         if not started:
             before_start += 1
             continue
-        scan = scans.get(tuple(decision.scan_stamp))
-        if scan is None:
+        if tuple(decision.scan_stamp) not in scans:
             # A scan the recorder missed: the memory cannot be followed past it, so wait for
             # the next recorded episode start.
             unmatched += 1
             started = False
             continue
-        try:
-            # The policy decided on this scan, whatever its limits were: evaluate it too.
-            model_input = scan_to_input(spec=weights.spec, limits=ACCEPT_EVERY_SCAN,
-                                        **laserscan_fields(scan))
-        except ScanError:
+        model_input = scans[tuple(decision.scan_stamp)]
+        if model_input is None:
             unusable += 1
             continue
         result = weights.policy.act(model_input, state, episode_start=decision.episode_start,
@@ -95,8 +73,8 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
         probabilities = result.probabilities[0].astype(np.float64)
         recorded = np.asarray(decision.probabilities)
         if recorded.shape != probabilities.shape:
-            raise OfflineError(f'recorded decisions have {recorded.size} actions, the '
-                               f'checkpoint {probabilities.size}')
+            raise LearningError(f'recorded decisions have {recorded.size} actions, the '
+                                f'checkpoint {probabilities.size}')
         compared += 1
         by_version[decision.weights_version] += 1
         agree += int(np.argmax(probabilities) == np.argmax(recorded))
