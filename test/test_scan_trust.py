@@ -9,8 +9,11 @@ import math
 from hypothesis import given, settings, strategies as st
 from macn_nav.bags import BagWriter, QosOffer, topic_info_for
 from macn_nav.events import Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent
-from macn_nav.learning import FineTuner, learn_from_bag, LearnerConfig, LearnerStore
-from macn_nav.offline import open_loop_agreement
+from macn_nav.finetune.config import GateConfig, LearnerConfig
+from macn_nav.finetune.from_bag import learn_from_bag
+from macn_nav.finetune.open_loop import open_loop_agreement
+from macn_nav.finetune.store import LearnerStore
+from macn_nav.finetune.tuner import FineTuner
 from macn_nav.scan import ACCEPT_EVERY_SCAN, adapt_scan, scan_to_input, ScanError, ScanLimits
 from macn_nav.scan import ScanSpec, TOO_CLOSE
 import numpy as np
@@ -193,7 +196,8 @@ def test_learning_from_and_evaluating_a_bag_use_every_scan_the_policy_decided_on
     checkpoint = write_checkpoint(tmp_path / 'recorded.safetensors', version='recorded')
     figures = open_loop_agreement(tmp_path / 'bag', checkpoint)
     assert (figures['compared'], figures['unusable_scan']) == (4, 0), figures
-    tuner = FineTuner(LearnerStore(tmp_path / 'run'), LearnerConfig(gate_episodes=1), checkpoint)
+    tuner = FineTuner(LearnerStore(tmp_path / 'run'), LearnerConfig(gate=GateConfig(episodes=1)),
+                      checkpoint)
     notes = [result.note for result in learn_from_bag(tmp_path / 'bag', tuner)]
     assert tuner.counters['transitions'] == 4, notes
 

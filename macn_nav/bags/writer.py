@@ -5,6 +5,7 @@ import os
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Tuple
 
+from macn_nav.atomic import write_atomically
 from macn_nav.bags.format import (
     BagError, COMPRESSIONS, LIBRARY, MCAP_PROFILE, SCHEMA_ENCODING)
 from macn_nav.bags.interfaces import message_definition, normalize_type, type_description_hash
@@ -214,9 +215,7 @@ class BagWriter:
         if self._file is None:
             return self.metadata()
         metadata = self._finish_file()
-        temporary = self.directory / 'metadata.yaml.tmp'
-        temporary.write_text(metadata.to_yaml())
-        temporary.replace(self.directory / 'metadata.yaml')
+        write_atomically(self.directory / 'metadata.yaml', metadata.to_yaml())
         return metadata
 
     def __enter__(self):

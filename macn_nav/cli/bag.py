@@ -173,11 +173,12 @@ def main(argv: Optional[List[str]] = None) -> int:
             return 0
         if args.command == 'evaluate':
             from macn_nav.checkpoint import CheckpointError
-            from macn_nav.offline import OfflineError, open_loop_agreement
+            from macn_nav.finetune.config import LearningError
+            from macn_nav.finetune.open_loop import open_loop_agreement
             try:
                 print(json.dumps(open_loop_agreement(args.bag, args.checkpoint,
                                                      args.scan_topic)))
-            except (CheckpointError, OfflineError) as error:
+            except (CheckpointError, LearningError) as error:
                 print(f'macn_bag evaluate: {error}', file=sys.stderr)
                 return 2
             return 0
