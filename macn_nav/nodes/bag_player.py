@@ -47,11 +47,13 @@ from macn_nav.bags import (
     BagError, BagIndex, BagReader, CLOCK_TOPIC, playback_qos, qos_offers_from_yaml,
     replay_schedule, ReplayEvent, ReplayOptions, ReplayStats, run_replay)
 from macn_nav.nodes.bag_recorder import message_class, qos_from_offer
+from macn_nav.nodes.runner import stopping_on_signals, StopRequested
 from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 ACK_TIMEOUT_S = 5.0
@@ -195,23 +197,12 @@ def play(bag: str, options: ReplayOptions, args: Optional[List[str]] = None) -> 
         print(f'not playing {topic}: {reason}', flush=True)
     # The schedule holds only what is published, so the counts say what subscribers got.
     options = dataclasses.replace(options, topics=tuple(playable))
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     player = BagPlayer(playable, clock=bool(options.clock_hz))
     try:
-        if options.wait_for_subscribers_s:
-            unready = player.wait_for_subscribers(options.wait_for_subscribers_s)
-            if unready:
-                print(f'playing anyway after {options.wait_for_subscribers_s} s: '
-                      f'{"; ".join(unready)}', flush=True)
-        print(f'playing {bag}', flush=True)
-        stats = run_replay(replay_schedule(reader, options), player.publish,
-                           should_stop=lambda: not rclpy.ok(context=player.context))
-        if rclpy.ok(context=player.context) and not player.wait_for_all_acked(ACK_TIMEOUT_S):
-            print(f'not every message was acknowledged within {ACK_TIMEOUT_S} s', flush=True)
-        # Best-effort samples have no acknowledgement: give the last ones time to leave before
-        # the participant is destroyed, or a subscriber can miss the end of the bag.
-        time.sleep(BEST_EFFORT_LINGER_S)
-    except KeyboardInterrupt:
+        with stopping_on_signals():
+            stats = _play_scheduled(player, bag, reader, options)
+    except (StopRequested, KeyboardInterrupt):
         stats = None
     finally:
         player.destroy_node()
@@ -219,3 +210,21 @@ def play(bag: str, options: ReplayOptions, args: Optional[List[str]] = None) -> 
     if stats is not None:
         print(summary(stats, skipped, index.counts), flush=True)
     return 0
+
+
+def _play_scheduled(player: BagPlayer, bag: str, reader: BagReader, options: ReplayOptions):
+    """Wait for the subscribers, publish the schedule, let the last messages leave; the stats."""
+    if options.wait_for_subscribers_s:
+        unready = player.wait_for_subscribers(options.wait_for_subscribers_s)
+        if unready:
+            print(f'playing anyway after {options.wait_for_subscribers_s} s: '
+                  f'{"; ".join(unready)}', flush=True)
+    print(f'playing {bag}', flush=True)
+    stats = run_replay(replay_schedule(reader, options), player.publish,
+                       should_stop=lambda: not rclpy.ok(context=player.context))
+    if rclpy.ok(context=player.context) and not player.wait_for_all_acked(ACK_TIMEOUT_S):
+        print(f'not every message was acknowledged within {ACK_TIMEOUT_S} s', flush=True)
+    # Best-effort samples have no acknowledgement: give the last ones time to leave before
+    # the participant is destroyed, or a subscriber can miss the end of the bag.
+    time.sleep(BEST_EFFORT_LINGER_S)
+    return stats

@@ -16,12 +16,14 @@ from typing import List, Optional, Sequence
 
 from macn_nav.bags import (
     BagError, BagWriter, DEFAULT_TOPICS, normalize_type, QosOffer, topic_info_for, WriterOptions)
+from macn_nav.nodes.runner import stopping_on_signals, StopRequested
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
 
 _INFINITE_NS = 9223372036854775807
 
@@ -147,7 +149,7 @@ class BagRecorder(Node):
 
 def record(config: RecordConfig, args: Optional[List[str]] = None) -> int:
     """Record until SIGINT/SIGTERM; returns the exit code."""
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         recorder = BagRecorder(config)
     except BagError as error:
@@ -156,8 +158,9 @@ def record(config: RecordConfig, args: Optional[List[str]] = None) -> int:
         return 2
     print(f'recording to {recorder.writer.directory}', flush=True)
     try:
-        rclpy.spin(recorder)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        with stopping_on_signals():
+            rclpy.spin(recorder)
+    except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         metadata = recorder.writer.close()

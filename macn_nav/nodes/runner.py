@@ -10,6 +10,7 @@ does and its parameters from its params file, and exits before rclpy is initiali
 no DDS participant, no file.
 """
 
+from contextlib import contextmanager
 import inspect
 import signal
 import sys
@@ -23,6 +24,9 @@ import yaml
 
 HELP_FLAGS = ('-h', '--help')
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""The signals that stop a node (Ctrl-C, and what process managers send)."""
+
 
 class StopRequested(Exception):
     """Raised inside spin by SIGINT or SIGTERM."""
@@ -30,6 +34,25 @@ class StopRequested(Exception):
 
 def _raise_stop(signum, frame):
     raise StopRequested(signal.Signals(signum).name)
+
+
+@contextmanager
+def stopping_on_signals():
+    """
+    Within the block SIGINT and SIGTERM raise :class:`StopRequested`; after it they are ignored.
+
+    Pair it with ``rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)``: rclpy's
+    own handlers shut the context down under a spinning executor, which then fails with an
+    ``RCLError`` instead of stopping. Ignoring the signals afterwards lets the clean-up that
+    follows (a final zero Twist, closing a bag) run whole; SIGKILL still ends the process.
+    """
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _raise_stop)
+    try:
+        yield
+    finally:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
 
 
 def params_file(name: str):
@@ -84,14 +107,12 @@ def spin_node(node_factory, args=None, name=None) -> int:
     except (rclpy_implementation.UnknownROSArgsError, rclpy_implementation.RCLError) as error:
         print(f'{name}: bad ROS arguments: {error} (see {name} --help)', file=sys.stderr)
         return 2
-    stop_signals = (signal.SIGINT, signal.SIGTERM)
-    for sig in stop_signals:
-        signal.signal(sig, _raise_stop)
     node = None
     code = 0
     try:
-        node = node_factory()
-        rclpy.spin(node)
+        with stopping_on_signals():
+            node = node_factory()
+            rclpy.spin(node)
     except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as error:  # noqa: B902 - any start-up failure is reported, not traced
@@ -102,9 +123,6 @@ def spin_node(node_factory, args=None, name=None) -> int:
         else:
             raise
     finally:
-        # A second Ctrl-C must not cut the final zero Twist short; SIGKILL still works.
-        for sig in stop_signals:
-            signal.signal(sig, signal.SIG_IGN)
         if node is not None:
             on_shutdown = getattr(node, 'on_shutdown', None)
             if on_shutdown is not None:
