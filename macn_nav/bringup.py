@@ -90,7 +90,7 @@ def stop(processes, timeout=10.0):
 def run_episodes(args, processes):
     """Count episode outcomes until ``args.episodes`` ended; returns the list of end events."""
     import rclpy
-    from macn_nav.nodes.topics import latched_qos
+    from macn_nav.nodes.qos import latched_qos
     from std_msgs.msg import String
 
     rclpy.init()

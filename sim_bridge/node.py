@@ -24,8 +24,8 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
 from macn_nav.nodes.parameters import declare_scan_spec
+from macn_nav.nodes.qos import command_qos
 from macn_nav.nodes.runner import main_for
-from macn_nav.nodes.topics import command_qos
 from macn_nav.robot import ScarabConfig
 from nav_msgs.msg import Odometry
 import numpy as np

@@ -16,7 +16,7 @@ from macn_nav.finetune.episodes import EpisodeData
 from macn_nav.finetune.store import LearnerStore
 from macn_nav.finetune.tuner import FineTuner
 from macn_nav.nodes.learner_node import bag_main
-from macn_nav.nodes.topics import latched_qos
+from macn_nav.nodes.qos import latched_qos
 from macn_nav.scan import ScanSpec
 import numpy as np
 import pytest

@@ -8,7 +8,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from macn_nav.events import Decision, DECISION_TOPIC, WEIGHTS_TOPIC, WeightsUpdate
-from macn_nav.nodes.topics import latched_qos
+from macn_nav.nodes.qos import latched_qos
 from macn_nav.scan import ScanSpec
 import numpy as np
 import pytest

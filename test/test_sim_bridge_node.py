@@ -5,7 +5,7 @@ import sys
 
 from geometry_msgs.msg import PoseStamped, Twist
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent
-from macn_nav.nodes.topics import latched_qos
+from macn_nav.nodes.qos import latched_qos
 from macn_nav.scan import ScanSpec
 from nav_msgs.msg import Odometry
 from rclpy.qos import qos_profile_sensor_data

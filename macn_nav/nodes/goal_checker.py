@@ -23,8 +23,8 @@ from macn_nav.events import EPISODE_TOPIC, EpisodeEvent
 from macn_nav.goal import CircleRegion, goal_reached, RectRegion, validate_region
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
 from macn_nav.nodes.parameters import reject_non_finite
+from macn_nav.nodes.qos import latched_qos
 from macn_nav.nodes.runner import main_for
-from macn_nav.nodes.topics import latched_qos
 from macn_nav.robot import ScarabConfig
 from macn_nav.scan import classify_readings
 from macn_nav.tasks import world_goal

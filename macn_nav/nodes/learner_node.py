@@ -31,8 +31,8 @@ from macn_nav.finetune.parameters import build_settings, Parameter, parameters, 
 from macn_nav.finetune.store import LearnerStore
 from macn_nav.finetune.tuner import FineTuner
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input
+from macn_nav.nodes.qos import latched_qos
 from macn_nav.nodes.runner import main_for
-from macn_nav.nodes.topics import latched_qos
 from macn_nav.scan import ACCEPT_EVERY_SCAN, ScanError
 from macn_nav.weights import default_checkpoint
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor

@@ -36,8 +36,8 @@ from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEve
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input, twist_for_action
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
 from macn_nav.nodes.parameters import declare_scan_limits, declare_scan_spec, reject_non_finite
+from macn_nav.nodes.qos import command_qos, latched_qos
 from macn_nav.nodes.runner import main_for
-from macn_nav.nodes.topics import command_qos, latched_qos
 from macn_nav.scan import ScanError
 from macn_nav.weights import default_checkpoint
 import numpy as np
