@@ -26,9 +26,9 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest test
 
-# The ROS-free core alone (no DDS, no node processes): the fast loop while editing the math.
+# The ROS-free core alone (no DDS, no node processes), on every core: the loop while editing.
 unit: $(STAMP)
-	$(BIN)/python -m pytest test -m 'not ros'
+	$(BIN)/python -m pytest test -m 'not ros' -n auto
 
 # The simulated robot driven by the shipped circuit weights, recorded to an MCAP bag.
 demo: $(STAMP)
