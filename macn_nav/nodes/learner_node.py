@@ -31,11 +31,12 @@ from macn_nav.finetune.parameters import build_settings, Parameter, parameters, 
 from macn_nav.finetune.store import LearnerStore
 from macn_nav.finetune.tuner import FineTuner
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input
+from macn_nav.nodes.parameters import ranged_descriptor
 from macn_nav.nodes.qos import latched_qos
 from macn_nav.nodes.runner import main_for
 from macn_nav.scan import ACCEPT_EVERY_SCAN, ScanError
 from macn_nav.weights import default_checkpoint
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,15 +50,10 @@ SETTINGS = (LearnerNodeSettings, LearnerConfig)
 
 def descriptor(parameter: Parameter) -> ParameterDescriptor:
     """Describe a settings parameter to ROS: its description and its range."""
-    result = ParameterDescriptor(description=parameter.description)
-    if parameter.bounds is not None:
-        low, high = parameter.bounds
-        if type(parameter.default) is int:
-            result.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
-        else:
-            result.floating_point_range = [FloatingPointRange(from_value=float(low),
-                                                              to_value=float(high))]
-    return result
+    if parameter.bounds is None:
+        return ParameterDescriptor(description=parameter.description)
+    return ranged_descriptor(parameter.description, *parameter.bounds,
+                             integer=type(parameter.default) is int)
 
 
 def declare_settings(node):

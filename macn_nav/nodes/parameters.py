@@ -7,19 +7,26 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rcl_interfaces.msg import SetParametersResult
 
 
-def declare_float(node, name, default, low, high, description):
-    """Declare a double parameter limited to ``[low, high]``; returns its value."""
-    descriptor = ParameterDescriptor(
+def ranged_descriptor(description, low, high, integer: bool) -> ParameterDescriptor:
+    """Describe a parameter limited to ``[low, high]``: an integer range or a double range."""
+    if integer:
+        return ParameterDescriptor(
+            description=description,
+            integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)])
+    return ParameterDescriptor(
         description=description,
         floating_point_range=[FloatingPointRange(from_value=float(low), to_value=float(high))])
+
+
+def declare_float(node, name, default, low, high, description):
+    """Declare a double parameter limited to ``[low, high]``; returns its value."""
+    descriptor = ranged_descriptor(description, low, high, integer=False)
     return node.declare_parameter(name, float(default), descriptor).value
 
 
 def declare_int(node, name, default, low, high, description):
     """Declare an integer parameter limited to ``[low, high]``; returns its value."""
-    descriptor = ParameterDescriptor(
-        description=description,
-        integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)])
+    descriptor = ranged_descriptor(description, low, high, integer=True)
     return node.declare_parameter(name, int(default), descriptor).value
 
 
