@@ -1,4 +1,5 @@
-# policy_node: drives the robot from its lidar with a MACN checkpoint (see README).
+# policy_node (and managed_policy_node): drives the robot from its lidar with a MACN checkpoint
+# (see README).
 policy_node:
   ros__parameters:
     checkpoint: ''            # '' = the shipped circuit weights
@@ -7,6 +8,9 @@ policy_node:
     watchdog_timeout: 0.3     # s without a valid scan before stopping, [0.05, 5]
     forward_speed: 0.2        # m/s, [0, 2]
     angular_rates: [-1.0, -0.5, 0.0, 0.5, 1.0]   # rad/s, one per action of the checkpoint
+    cmd_vel_stamped: false    # publish geometry_msgs/TwistStamped (diff_drive_controller) not Twist
+    cmd_vel_frame_id: base_link   # header.frame_id of a stamped cmd_vel
+    cmd_vel_stamp: scan       # stamp of a stamped cmd_vel: 'scan' (its scan's) or 'now'
     scan.beams: 100           # must equal the checkpoint's
     scan.fov: 4.18879         # rad (240 deg)
     scan.range_min: 0.02      # m

@@ -10,6 +10,7 @@ sim_bridge:
     real_time_factor: 1.0    # simulated s per wall s, [0.1, 100]; not 1 needs publish_clock
     publish_clock: false     # publish /clock (other nodes: use_sim_time:=true)
     command_timeout: 0.5     # s of sim time after which an old cmd_vel stops the robot
+    cmd_vel_stamped: false   # take cmd_vel as geometry_msgs/TwistStamped instead of Twist
     laser_frame: laser
     odom_frame: odom
     base_frame: base_link

@@ -1,12 +1,14 @@
 """
 ``sim_bridge``: the pybullet Scarab on the robot's topics, so the ROS stack runs without a robot.
 
-Subscribes ``cmd_vel`` (``geometry_msgs/Twist``), publishes ``scan`` (``sensor_msgs/LaserScan``,
-REP 117, sensor-data QoS) and ``odom`` (``nav_msgs/Odometry``, the ground-truth pose) once per
-0.1 s control step of simulated time. With ``real_time_factor`` 1 it steps in real time and
-stamps with the system clock; with ``publish_clock`` it also publishes ``/clock`` (the other
-nodes then run with ``use_sim_time``) and may step faster than real time. A command older than
-``command_timeout`` s of simulated time stops the robot, like a real base's watchdog.
+Subscribes ``cmd_vel`` (``geometry_msgs/Twist``, or ``geometry_msgs/TwistStamped`` with
+``cmd_vel_stamped: true``, as a Jazzy ``diff_drive_controller`` takes it), publishes ``scan``
+(``sensor_msgs/LaserScan``, REP 117, sensor-data QoS) and ``odom`` (``nav_msgs/Odometry``, the
+ground-truth pose) once per 0.1 s control step of simulated time. With ``real_time_factor`` 1
+it steps in real time and stamps with the system clock; with ``publish_clock`` it also publishes
+``/clock`` (the other nodes then run with ``use_sim_time``) and may step faster than real time.
+A command older than ``command_timeout`` s of simulated time stops the robot, like a real base's
+watchdog.
 
 A map world (``world:=map:<yaml>``) takes its task from ``start`` ``[x, y, yaw]`` and ``goal``
 ``[x, y, radius]``, or from the map YAML's keys of those names; an impossible task (the robot off
@@ -21,7 +23,7 @@ where it is until the next reset (the goal checker decides about episodes, not t
 import math
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Twist
+from macn_nav.nodes.messages import command_type, twist_of
 from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
 from macn_nav.nodes.parameters import declare_scan_spec
 from macn_nav.nodes.qos import command_qos
@@ -83,6 +85,9 @@ class SimBridge(Node):
         self.command_timeout = declare_float(
             self, 'command_timeout', 0.5, 0.05, 10.0,
             'Simulated seconds after which an old cmd_vel no longer drives the robot')
+        stamped = declare_bool(self, 'cmd_vel_stamped', False,
+                               'Take cmd_vel as geometry_msgs/TwistStamped instead of '
+                               'geometry_msgs/Twist')
         self.frame_id = declare_text(self, 'laser_frame', 'laser', 'frame_id of the scans')
         self.odom_frame = declare_text(self, 'odom_frame', 'odom', 'frame_id of odom')
         self.base_frame = declare_text(self, 'base_frame', 'base_link', 'child frame of odom')
@@ -99,7 +104,8 @@ class SimBridge(Node):
         self.odometry = self.create_publisher(Odometry, 'odom', 10)
         self.clock = self.create_publisher(ClockMessage, '/clock', 10) if self.publish_clock \
             else None
-        self.create_subscription(Twist, 'cmd_vel', self.on_command, command_qos())
+        self.create_subscription(command_type(stamped), 'cmd_vel', self.on_command,
+                                 command_qos())
         self.create_service(Trigger, '~/reset', self.on_reset)
         self.sim_ns = SIM_EPOCH_NS
         self.command = (0.0, 0.0)
@@ -119,7 +125,8 @@ class SimBridge(Node):
             return self.get_clock().now().to_msg()
         return Time(sec=self.sim_ns // 10 ** 9, nanosec=self.sim_ns % 10 ** 9)
 
-    def on_command(self, twist):
+    def on_command(self, message):
+        twist = twist_of(message)
         linear, angular = twist.linear.x, twist.angular.z
         if not (math.isfinite(linear) and math.isfinite(angular)):
             self.get_logger().error('ignored a non-finite cmd_vel', throttle_duration_sec=2.0)

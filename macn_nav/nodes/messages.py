@@ -1,6 +1,7 @@
 """Conversions between ROS messages and the ROS-free core types."""
 
-from geometry_msgs.msg import Twist
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist, TwistStamped
 from macn_nav.actions import ActionSet
 from macn_nav.events import PayloadError
 from macn_nav.scan import laserscan_fields, scan_to_input, ScanLimits, ScanSpec
@@ -23,6 +24,27 @@ def action_for_twist(action_set: ActionSet, twist: Twist) -> int:
 def zero_twist() -> Twist:
     """Build the stop command."""
     return Twist()
+
+
+def command_type(stamped: bool):
+    """``cmd_vel``'s message type: ``TwistStamped`` when ``stamped``, else ``Twist``."""
+    return TwistStamped if stamped else Twist
+
+
+def command_message(twist: Twist, stamped: bool, stamp: Time = None, frame_id: str = ''):
+    """``twist`` as ``cmd_vel`` carries it: itself, or a ``TwistStamped`` of ``stamp``."""
+    if not stamped:
+        return twist
+    message = TwistStamped(twist=twist)
+    message.header.frame_id = frame_id
+    if stamp is not None:
+        message.header.stamp = stamp
+    return message
+
+
+def twist_of(message) -> Twist:
+    """Return the ``Twist`` of a ``cmd_vel`` message, ``Twist`` or ``TwistStamped``."""
+    return message.twist if isinstance(message, TwistStamped) else message
 
 
 def scan_message_to_input(scan, spec: ScanSpec, limits: ScanLimits):

@@ -1,0 +1,397 @@
+"""
+The control loop of ``policy_node`` and ``managed_policy_node``: scans in, ``cmd_vel`` out.
+
+:func:`declare_policy_parameters` declares every parameter but ``checkpoint`` on a node (some
+defaults come from the loaded weights); :class:`PolicyLoop` wires the loop onto a node: the
+``cmd_vel`` (``Twist`` or ``TwistStamped``) and decision publishers, the scan, episode and weights
+subscriptions, the weights loader thread and, between :meth:`PolicyLoop.start` and
+:meth:`PolicyLoop.halt`, the control timer. :meth:`PolicyLoop.close` releases all of it. The
+decisions themselves are :class:`macn_nav.control.Controller`'s.
+"""
+
+import math
+import re
+import threading
+import time
+from typing import NamedTuple
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
+from macn_nav.actions import ActionSet, ActionSetError
+from macn_nav.checkpoint import CheckpointError
+from macn_nav.control import Controller, load_weights, WeightsError
+from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
+                             WEIGHTS_TOPIC, WeightsUpdate)
+from macn_nav.nodes.messages import command_message, command_type, parse_payload
+from macn_nav.nodes.messages import scan_message_to_input, twist_for_action
+from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, declare_text
+from macn_nav.nodes.parameters import declare_scan_limits, declare_scan_spec, reject_non_finite
+from macn_nav.nodes.qos import command_qos, latched_qos
+from macn_nav.scan import ScanError, ScanLimits, ScanSpec
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.duration import Duration
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+import torch
+
+MAX_ANGULAR_RATE = 10.0
+"""Largest angular rate (rad/s) accepted in ``angular_rates``."""
+
+RUNTIME_PARAMETERS = frozenset({'control_rate', 'watchdog_timeout', 'forward_speed',
+                                'angular_rates', 'greedy'})
+"""The parameters a running loop applies at once; every other one is read when it is built."""
+
+STAMP_SOURCES = ('scan', 'now')
+
+
+class PolicySettings(NamedTuple):
+    """What the loop's parameters say (see :func:`declare_policy_parameters`)."""
+
+    control_rate: float
+    watchdog_timeout: float
+    action_set: ActionSet
+    spec: ScanSpec
+    scan_limits: ScanLimits
+    greedy: bool
+    seed: int
+    act_on_scan: bool
+    stamped: bool
+    frame_id: str
+    stamp_source: str
+
+
+def checked_action_set(forward_speed, rates, count) -> ActionSet:
+    """Build the action set of the parameters; ``ValueError`` unless ``count`` safe rates."""
+    if len(rates) != count or not all(math.isfinite(r) and abs(r) <= MAX_ANGULAR_RATE
+                                      for r in rates):
+        raise ValueError(f'angular_rates must be {count} finite values with |w| <= '
+                         f'{MAX_ANGULAR_RATE}, got {list(rates)}')
+    try:
+        return ActionSet(forward_speed, tuple(rates))
+    except ActionSetError as error:
+        raise ValueError(str(error)) from None
+
+
+def declare_policy_parameters(node, weights) -> PolicySettings:
+    """Declare the loop's parameters on ``node`` (defaults from ``weights``); their values."""
+    control_rate = declare_float(node, 'control_rate', 10.0, 1.0, 50.0,
+                                 'Control steps per second (paper: 10 Hz)')
+    watchdog_timeout = declare_float(
+        node, 'watchdog_timeout', 0.3, 0.05, 5.0,
+        'Seconds without a valid scan after which the robot is stopped')
+    forward_speed = declare_float(
+        node, 'forward_speed', weights.action_set.forward_speed, 0.0, 2.0,
+        "Forward speed in m/s sent with every action (default: the checkpoint's)")
+    rates = node.declare_parameter(
+        'angular_rates', list(weights.action_set.angular_rates), ParameterDescriptor(
+            description='Angular rate in rad/s of each action, as many as the checkpoint '
+                        f"has actions (default: the checkpoint's), |w| <= "
+                        f'{MAX_ANGULAR_RATE}')).value
+    action_set = checked_action_set(forward_speed, rates, len(weights.action_set))
+    spec = declare_scan_spec(node, weights.spec)
+    if spec.beams != weights.spec.beams:
+        raise ValueError(f'scan.beams {spec.beams} differs from the {weights.spec.beams} '
+                         'of the checkpoint')
+    scan_limits = declare_scan_limits(node)
+    torch.set_num_threads(declare_int(node, 'torch_threads', 1, 1, 16,
+                                      'Threads torch may use for one forward pass'))
+    greedy = declare_bool(node, 'greedy', False,
+                          'Take the most likely action instead of sampling the policy')
+    seed = declare_int(node, 'seed', 0, 0, 2 ** 31 - 1, 'Seed of action sampling')
+    act_on_scan = declare_text(
+        node, 'control_mode', 'timer', 'timer: decide at control_rate on the newest scan; '
+        'scan: decide as each scan arrives (lowest latency; the timer then only enforces '
+        'the watchdog)', ('timer', 'scan')) == 'scan'
+    stamped = declare_bool(node, 'cmd_vel_stamped', False,
+                           'Publish cmd_vel as geometry_msgs/TwistStamped (Jazzy '
+                           'diff_drive_controller, nav2) instead of geometry_msgs/Twist')
+    frame_id = declare_text(node, 'cmd_vel_frame_id', 'base_link',
+                            'header.frame_id of a stamped cmd_vel')
+    stamp_source = declare_text(
+        node, 'cmd_vel_stamp', 'scan', 'header.stamp of a stamped cmd_vel: scan (the stamp '
+        'of the scan the command was decided on; stops are stamped now) or now', STAMP_SOURCES)
+    return PolicySettings(control_rate, watchdog_timeout, action_set, spec, scan_limits,
+                          greedy, seed, act_on_scan, stamped, frame_id, stamp_source)
+
+
+class PolicyLoop:
+    """The policy's publishers, subscriptions, loader and control timer on one node."""
+
+    def __init__(self, node, weights, settings: PolicySettings,
+                 fixed='can only be set at start-up'):
+        self.node = node
+        self.fixed = fixed  # why other parameters than RUNTIME_PARAMETERS are refused
+        self.settings = settings
+        self.control_rate = settings.control_rate
+        self.watchdog_timeout = settings.watchdog_timeout
+        self.action_set = settings.action_set
+        self.controller = Controller(weights, greedy=settings.greedy, seed=settings.seed)
+        self.commands = node.create_publisher(command_type(settings.stamped), 'cmd_vel',
+                                              command_qos())
+        self.decisions = node.create_publisher(String, DECISION_TOPIC, 10)
+        self.subscriptions = [
+            node.create_subscription(LaserScan, 'scan', self.on_scan, qos_profile_sensor_data),
+            node.create_subscription(String, EPISODE_TOPIC, self.on_episode, latched_qos()),
+            # Only the newest update matters: a late joiner gets the last one, not a history.
+            node.create_subscription(String, WEIGHTS_TOPIC, self.on_weights,
+                                     latched_qos(depth=1))]
+        self.newest_update = None
+        self.closed = False
+        self.update_ready = threading.Condition()
+        self.loader = threading.Thread(target=self._load_updates, daemon=True)
+        self.loader.start()
+        self.timer = None
+
+        self.latest = None  # (model input, scan stamp, receipt time in s) of the newest valid scan
+        self.used_stamp = None
+        self.command = (Twist(), None)  # the command held between scans, and its stamp
+        self.stopped_reason = None
+        self.watchdog_tripped = False
+        self.episode = 0
+        self.step = 0
+        self.steps_this_second = 0
+        self.inference_ms = []
+        self.scan_errors = {}
+        self.refusal = None  # why the scans since the last valid one were refused
+
+    def describe(self) -> str:
+        """One line: the weights, actions, rate, watchdog and command type."""
+        weights = self.controller.weights
+        kind = 'TwistStamped' if self.settings.stamped else 'Twist'
+        return (f'weights {weights.version} ({weights.path}), {len(self.action_set)} actions at '
+                f'{self.action_set.forward_speed} m/s, {self.control_rate} Hz, watchdog '
+                f'{self.watchdog_timeout} s, cmd_vel {kind}')
+
+    @property
+    def active(self) -> bool:
+        """Whether the control timer runs (between :meth:`start` and :meth:`halt`)."""
+        return self.timer is not None
+
+    def start(self):
+        """Start the control timer: from now on the loop drives (or stops) the robot."""
+        if self.timer is None:
+            self.timer = self.node.create_timer(1.0 / self.control_rate, self.on_control_step)
+
+    def halt(self):
+        """Stop the control timer and the robot: one zero command, waited for (0.5 s)."""
+        if self.timer is not None:
+            self.node.destroy_timer(self.timer)
+            self.timer = None
+        self.stop_robot()
+
+    def stop_robot(self):
+        """Publish a zero command and wait up to 0.5 s for reliable subscribers to take it."""
+        self.commands.publish(self.command_message(Twist(), None))
+        self.commands.wait_for_all_acked(Duration(seconds=0.5))
+
+    def close(self):
+        """Release everything the loop created on its node; it cannot be started again."""
+        if self.timer is not None:
+            self.node.destroy_timer(self.timer)
+            self.timer = None
+        for subscription in self.subscriptions:
+            self.node.destroy_subscription(subscription)
+        self.node.destroy_publisher(self.commands)
+        self.node.destroy_publisher(self.decisions)
+        with self.update_ready:
+            self.closed = True
+            self.update_ready.notify()
+        self.loader.join(timeout=10.0)
+
+    def on_set_parameters(self, parameters) -> SetParametersResult:
+        """Apply runtime changes of rate, timeout, speed and rates; refuse anything unsafe."""
+        finite = reject_non_finite(parameters)
+        if not finite.successful:
+            return finite
+        changes = {parameter.name: parameter.value for parameter in parameters}
+        fixed = set(changes) - RUNTIME_PARAMETERS
+        if fixed:
+            return SetParametersResult(successful=False,
+                                       reason=f'{sorted(fixed)} {self.fixed}')
+        try:
+            action_set = checked_action_set(
+                changes.get('forward_speed', self.action_set.forward_speed),
+                changes.get('angular_rates', self.action_set.angular_rates),
+                len(self.action_set))
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self.action_set = action_set
+        self.watchdog_timeout = changes.get('watchdog_timeout', self.watchdog_timeout)
+        self.controller.greedy = changes.get('greedy', self.controller.greedy)
+        if 'control_rate' in changes:
+            self.control_rate = changes['control_rate']
+            if self.timer is not None:
+                self.timer.timer_period_ns = int(1e9 / self.control_rate)
+                self.timer.reset()
+        return SetParametersResult(successful=True)
+
+    def now(self) -> float:
+        """ROS time in seconds (sim time under ``use_sim_time``)."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def command_message(self, twist, scan_stamp):
+        """``twist`` as ``cmd_vel`` carries it; stamped with the scan's stamp, or now."""
+        if not self.settings.stamped:
+            return twist
+        if scan_stamp is None or self.settings.stamp_source == 'now':
+            stamp = self.node.get_clock().now().to_msg()
+        else:
+            stamp = Time(sec=scan_stamp[0], nanosec=scan_stamp[1])
+        return command_message(twist, True, stamp, self.settings.frame_id)
+
+    def on_scan(self, scan):
+        try:
+            model_input = scan_message_to_input(scan, self.settings.spec,
+                                                self.settings.scan_limits)
+        except ScanError as error:
+            self.refusal = str(error)
+            self.log_scan_error(self.refusal)
+            return
+        self.refusal = None
+        stamp = (int(scan.header.stamp.sec), int(scan.header.stamp.nanosec))
+        self.latest = (model_input, stamp, self.now())
+        if self.settings.act_on_scan and self.active and self.stopped_reason is None:
+            self.watchdog_tripped = False
+            self.used_stamp = stamp
+            self.command = (self.decide(model_input, stamp), stamp)
+
+    def log_scan_error(self, reason):
+        # One line per distinct reason every 2 s: a flood of bad scans must not flood the log.
+        # Reasons that differ only in their numbers (how many readings were invalid) are one.
+        kind = re.sub(r'\d+(\.\d+)?', '#', reason)
+        now = time.monotonic()
+        if now - self.scan_errors.get(kind, -math.inf) >= 2.0:
+            self.scan_errors[kind] = now
+            self.node.get_logger().error(f'dropped unusable scan: {reason}')
+
+    def on_episode(self, message):
+        event = parse_payload(self.node, EpisodeEvent, message, 'episode event')
+        if event is None:
+            return
+        if event.ends_episode:
+            self.stopped_reason = f'episode ended ({event.event})'
+            self.node.get_logger().info(f'episode {event.episode} {event.event}: stopping')
+        else:
+            self.controller.begin_episode()
+            self.stopped_reason = None
+            self.episode += 1
+            self.step = 0
+            self.node.get_logger().info(f'episode {event.episode} started: memory reset, '
+                                        f'weights {self.controller.weights.version}')
+
+    def on_weights(self, message):
+        update = parse_payload(self.node, WeightsUpdate, message, 'weights update')
+        if update is None:
+            return
+        with self.update_ready:
+            self.newest_update = update
+            self.update_ready.notify()
+
+    def _load_updates(self):
+        # One loader, newest update wins: two updates in quick succession (an update, then a
+        # rollback) can never be applied out of order.
+        while True:
+            with self.update_ready:
+                self.update_ready.wait_for(lambda: self.newest_update is not None or
+                                           self.closed)
+                if self.closed:
+                    return
+                update, self.newest_update = self.newest_update, None
+            self._load_update(update)
+
+    def _load_update(self, update):
+        try:
+            weights = load_weights(update.checkpoint)
+            if weights.version != update.version:
+                raise WeightsError(f'update names version {update.version!r}, the file holds '
+                                   f'{weights.version!r}')
+            self.controller.offer(weights, now=update.when == 'now')
+        except (CheckpointError, WeightsError, OSError) as error:
+            self.node.get_logger().error(f'refused weights {update.checkpoint}: {error}; still '
+                                         f'driving {self.controller.weights.version}')
+            return
+        self.node.get_logger().info(f'weights {weights.version} ({update.reason}) accepted, '
+                                    f'swap {update.when.replace("_", " ")}')
+
+    def on_control_step(self):
+        latest = self.latest
+        if self.stopped_reason is not None:
+            self.publish_command(Twist(), None)
+            return
+        if latest is None or self.now() - latest[2] > self.watchdog_timeout:
+            if not self.watchdog_tripped:
+                refused = f' (the last was refused: {self.refusal})' if self.refusal else ''
+                self.node.get_logger().warn(
+                    f'no valid scan for {self.watchdog_timeout} s: stopping{refused}')
+            self.watchdog_tripped = True
+            self.publish_command(Twist(), None)
+            return
+        if self.watchdog_tripped:
+            self.node.get_logger().info('scans are back: driving')
+            self.watchdog_tripped = False
+        if self.settings.act_on_scan:
+            return
+        model_input, stamp, _ = latest
+        if stamp == self.used_stamp:
+            self.publish_command(*self.command)  # no new scan: hold the last command
+        else:
+            self.used_stamp = stamp
+            self.command = (self.decide(model_input, stamp), stamp)
+
+    def decide(self, model_input, stamp) -> Twist:
+        """Run the policy on one scan; publish the command first, then the decision."""
+        started = time.perf_counter()
+        step = self.controller.decide(model_input)
+        self.inference_ms.append((time.perf_counter() - started) * 1e3)
+        if step is None:
+            self.node.get_logger().error('model output is not finite: stopping for this step',
+                                         throttle_duration_sec=2.0)
+            self.publish_command(Twist(), None)
+            return Twist()
+        command = twist_for_action(self.action_set, step.action)
+        self.publish_command(command, stamp)
+        decision = Decision(scan_stamp=stamp, action=step.action,
+                            probabilities=step.probabilities, value=step.value,
+                            weights_version=step.version, episode=self.episode,
+                            step=self.step, episode_start=step.episode_start,
+                            greedy=self.controller.greedy)
+        self.decisions.publish(String(data=decision.to_json()))
+        self.step += 1
+        return command
+
+    def publish_command(self, twist, scan_stamp):
+        self.commands.publish(self.command_message(twist, scan_stamp))
+        self.steps_this_second += 1
+
+    def health(self) -> DiagnosticStatus:
+        """Report the loop's status of the last second (and reset the second's counters)."""
+        samples = np.array(self.inference_ms) if self.inference_ms else np.zeros(1)
+        self.inference_ms = []
+        status = DiagnosticStatus(name='macn_nav/policy_node', hardware_id='policy')
+        if self.watchdog_tripped:
+            status.level = DiagnosticStatus.ERROR
+            status.message = 'watchdog: no valid scan' + (
+                f'; the last was refused: {self.refusal}' if self.refusal else '')
+        elif self.stopped_reason is not None:
+            status.level, status.message = DiagnosticStatus.OK, self.stopped_reason
+        else:
+            status.level, status.message = DiagnosticStatus.OK, 'driving'
+        status.values = [KeyValue(key=key, value=str(value)) for key, value in (
+            ('command_rate_hz', self.steps_this_second),
+            ('inference_ms_p50', f'{np.percentile(samples, 50):.3f}'),
+            ('inference_ms_max', f'{samples.max():.3f}'),
+            ('weights_version', self.controller.weights.version),
+            ('scan_refused', self.refusal or ''),
+            ('episode', self.episode), ('step', self.step))]
+        self.steps_this_second = 0
+        return status
+
+
+def publish_status(node, publisher, status: DiagnosticStatus):
+    """Publish one status on ``/diagnostics``, stamped now."""
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(array)
