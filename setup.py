@@ -13,6 +13,7 @@ CONSOLE_SCRIPTS = [
     'goal_checker = macn_nav.nodes.goal_checker:main',
     'sim_bridge = sim_bridge.node:main',
     'policy_node = macn_nav.nodes.policy_node:main',
+    'managed_policy_node = macn_nav.nodes.managed_policy_node:main',
     'macn_bringup = macn_nav.cli.bringup:main',
     'learner_node = macn_nav.nodes.learner_node:main',
     'macn_train = macn_nav.cli.train:main',

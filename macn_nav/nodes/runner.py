@@ -2,8 +2,9 @@
 The Jazzy ``main()`` shape shared by every node: init, spin, stop on signals, clean up.
 
 rclpy's own signal handlers shut the context down before we can speak, so the nodes install
-their own for SIGINT and SIGTERM: spinning stops, the node's ``on_shutdown()`` (the policy's final
-zero Twist) runs while publishers still work, then the node is destroyed.
+their own for SIGINT and SIGTERM: spinning stops, the node's ``on_exit()`` (or ``on_shutdown()``;
+the policy's final zero command) runs while publishers still work, then the node is destroyed.
+A lifecycle node names its hook ``on_exit``: ``on_shutdown`` is its shutdown transition.
 
 ``-h`` / ``--help`` anywhere on the command line (``--ros-args --help`` too) prints what the node
 does and its parameters from its params file, and exits before rclpy is initialised: no node,
@@ -69,13 +70,17 @@ def params_file(name: str):
     return None
 
 
-def node_help(node_factory, name: str) -> str:
-    """Return the ``--help`` text of node ``name``: its module docstring and its params file."""
+def node_help(node_factory, name: str, section: str = None) -> str:
+    """
+    Return the ``--help`` text of node ``name``: its module docstring and its params file.
+
+    ``section``: the params file's top-level key of the node (default ``name``).
+    """
     module = sys.modules.get(getattr(node_factory, '__module__', ''))
     about = inspect.cleandoc(getattr(module, '__doc__', None) or '').replace('``', '')
     lines = [f'usage: {name} [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] '
              '[-r FROM:=TO ...]]', '', about, '']
-    path = params_file(name)
+    path = params_file(section or name)
     if path is None:
         lines.append('Parameters: no params file configures this node.')
     else:
@@ -89,18 +94,19 @@ def node_help(node_factory, name: str) -> str:
     return '\n'.join(lines)
 
 
-def spin_node(node_factory, args=None, name=None) -> int:
+def spin_node(node_factory, args=None, name=None, section=None) -> int:
     """
     Construct the node, spin it until a signal, shut it down; returns the exit code.
 
     ``args``: the command line (default ``sys.argv``); with ``-h`` or ``--help`` in it, print
-    :func:`node_help` for ``name`` and return 0. ROS arguments that rcl refuses, or a node that
-    cannot start (a bad parameter, a broken checkpoint), print one line saying why and return 2.
+    :func:`node_help` for ``name`` (its params under ``section``) and return 0. ROS arguments
+    that rcl refuses, or a node that cannot start (a bad parameter, a broken checkpoint), print
+    one line saying why and return 2.
     """
     argv = sys.argv if args is None else args
     name = name or getattr(node_factory, '__name__', 'node')
     if any(arg in HELP_FLAGS for arg in argv):
-        print(node_help(node_factory, name))
+        print(node_help(node_factory, name, section))
         return 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -124,27 +130,28 @@ def spin_node(node_factory, args=None, name=None) -> int:
             raise
     finally:
         if node is not None:
-            on_shutdown = getattr(node, 'on_shutdown', None)
-            if on_shutdown is not None:
-                on_shutdown()
+            on_exit = getattr(node, 'on_exit', None) or getattr(node, 'on_shutdown', None)
+            if on_exit is not None:
+                on_exit()
             node.destroy_node()
         rclpy.try_shutdown()
     return code
 
 
-def main_for(node_factory, name=None):
+def main_for(node_factory, name=None, section=None):
     """
     Make a console-script ``main(args=None)`` for ``node_factory``.
 
     ``name``: the executable's (and node's) name, which its params file configures; default
     the last part of the factory's module name (``macn_nav.nodes.policy_node`` ->
-    ``policy_node``), also when that module runs as ``python -m``.
+    ``policy_node``), also when that module runs as ``python -m``. ``section``: the params
+    file's key of the node when its node name is not ``name``.
     """
     module = sys.modules.get(getattr(node_factory, '__module__', ''))
     spec = getattr(module, '__spec__', None)
     name = name or getattr(spec, 'name', getattr(module, '__name__', 'node')).rsplit('.', 1)[-1]
 
     def main(args=None):
-        sys.exit(spin_node(node_factory, args, name))
+        sys.exit(spin_node(node_factory, args, name, section))
     main.__doc__ = f'Run {getattr(node_factory, "__name__", "the node")} until interrupted.'
     return main
