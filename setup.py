@@ -15,6 +15,7 @@ CONSOLE_SCRIPTS = [
     'policy_node = macn_nav.nodes.policy_node:main',
     'managed_policy_node = macn_nav.nodes.managed_policy_node:main',
     'macn_bringup = macn_nav.cli.bringup:main',
+    'macn_robot = macn_nav.cli.robot:main',
     'learner_node = macn_nav.nodes.learner_node:main',
     'macn_train = macn_nav.cli.train:main',
     'macn_eval = macn_nav.cli.evaluate:main',

@@ -1,23 +1,35 @@
 """
-The simulated stack as processes: ``sim_bridge``, ``goal_checker``, ``policy_node`` (a recorder).
+The stacks as processes: simulated (``sim_bridge``, ``goal_checker``, ``policy_node``) or robot.
 
-:func:`node_commands` gives each process's command line, :func:`start` launches them on the same
-topics (DDS discovery on this machine, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, unless the
-environment already says otherwise), :func:`run_episodes` counts the episodes' ends on
-``macn/episode`` and :func:`stop` ends them (SIGINT, then SIGKILL). ``macn_bringup`` and the
-benchmarks drive the stack with these; only :func:`run_episodes` imports rclpy, when called.
+:func:`node_commands` gives each process's command line in simulation, :func:`robot_commands`
+on a robot (from a :class:`RobotConfig`, :func:`load_robot_config`; no simulator is imported for
+it), :func:`start` launches them on the same topics (in simulation DDS discovery stays on this
+machine, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, unless the environment already says
+otherwise), :func:`run_episodes` counts the episodes' ends on ``macn/episode``,
+:func:`supervise` waits for a stop request or a dead node, :func:`activate_managed` takes a
+managed node through configure and activate, and :func:`stop` ends them (SIGINT, then SIGKILL).
+``macn_bringup``, ``macn_robot`` and the benchmarks drive the stacks with these; only
+:func:`run_episodes` and :func:`activate_managed` import rclpy, when called.
 """
 
+from dataclasses import dataclass
 import os
 import signal
 import subprocess
 import sys
 import time
+from typing import Tuple
 
+from macn_nav.bags import DEFAULT_TOPICS
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent, PayloadError
 from macn_nav.goal import region_to_dict
 from macn_nav.tasks import world_options
-from sim_bridge.worlds import get_world, WORLDS
+import yaml
+
+ROBOT_SECTION = 'macn_robot'
+"""The key of the bring-up's own settings in a robot YAML (beside the nodes' sections)."""
+
+ROBOT_NODES = ('policy_node', 'goal_checker', 'learner_node')
 
 
 def _parameter(name, value) -> list:
@@ -32,6 +44,7 @@ def node_commands(args):
     Builds the world first: an unknown world or an impossible map task raises ``SimError``.
     """
     from macn_nav.weights import default_checkpoint
+    from sim_bridge.worlds import get_world, WORLDS
     goal = get_world(args.world, **world_options(args)).goal
     checkpoint = args.checkpoint or str(default_checkpoint(
         args.world if args.world in WORLDS else 'circuit'))
@@ -58,33 +71,214 @@ def node_commands(args):
     return commands
 
 
-def start(commands, log_dir):
-    """Start every ``(name, argv)`` in its own session, logging to ``log_dir/<name>.log``."""
+def log_path(log_dir, name) -> str:
+    """Where :func:`start` writes the output of process ``name``."""
+    return os.path.join(log_dir, f'{name}.log')
+
+
+def start(commands, log_dir, local_only=True):
+    """
+    Start every ``(name, argv)`` in its own session, logging to ``log_dir/<name>.log``.
+
+    ``local_only``: DDS discovery on this machine unless the environment says otherwise (the
+    simulated stack); a robot's nodes keep the environment's discovery as it is.
+    """
     env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if local_only:
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
     processes = []
     for name, argv in commands:
-        log = open(os.path.join(log_dir, f'{name}.log'), 'w')
+        log = open(log_path(log_dir, name), 'w')
         processes.append((name, subprocess.Popen(argv, env=env, stdout=log,
                                                  stderr=subprocess.STDOUT,
                                                  start_new_session=True), log))
     return processes
 
 
-def stop(processes, timeout=10.0):
-    """SIGINT every started process group, SIGKILL those still alive after ``timeout`` s."""
-    for _, process, _ in processes:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
+def stop(processes, timeout=10.0, one_by_one=False):
+    """
+    SIGINT every started process group, SIGKILL those still alive after ``timeout`` s.
+
+    ``one_by_one``: in the order given, each stopped before the next is signalled (the policy
+    sends its final zero while the recorder still records). Returns ``{name: exit code}``.
+    """
+    groups = [[entry] for entry in processes] if one_by_one else [processes]
+    for group in groups:
+        for _, process, _ in group:
+            if process.poll() is None:
+                try:
+                    os.killpg(process.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for _, process, log in group:
+            try:
+                process.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+            log.close()
+    return {name: process.returncode for name, process, _ in processes}
+
+
+def first_exit(processes):
+    """``(name, exit code)`` of a process that has exited, or None while all run."""
+    for name, process, _ in processes:
+        if process.poll() is not None:
+            return name, process.returncode
+    return None
+
+
+def supervise(processes, stopping, poll=0.1):
+    """Wait until ``stopping()`` (returns None) or a process exits (returns its name, code)."""
+    while not stopping():
+        exited = first_exit(processes)
+        if exited is not None:
+            return exited
+        time.sleep(poll)
+    return None
+
+
+class RobotConfigError(ValueError):
+    """A robot YAML that cannot be used; the message names the file and the problem."""
+
+
+ROBOT_KEYS = {'checkpoint': str, 'managed': bool, 'learner': bool, 'record': str,
+              'log_dir': str, 'remap': dict}
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The bring-up's settings of a robot YAML's ``macn_robot`` section."""
+
+    path: str
+    """The YAML; every node gets it as ``--params-file`` and reads its own section."""
+
+    checkpoint: str = ''
+    """Weights of policy_node and learner_node (``-p checkpoint:=``); '': their sections'."""
+
+    managed: bool = False
+    """Run ``managed_policy_node``, taken through configure and activate by the bring-up."""
+
+    learner: bool = False
+    """Also run ``learner_node`` (on-robot fine-tuning)."""
+
+    record: str = ''
+    """Bag directory of a ``macn_bag record`` of the robot's topics; '': no recording."""
+
+    log_dir: str = 'runs/robot_logs'
+    """Where each process's log goes (``<name>.log``)."""
+
+    remap: Tuple[Tuple[str, str], ...] = ()
+    """``(from, to)`` topic remaps, given to every node."""
+
+
+def load_robot_config(path) -> RobotConfig:
+    """Read a robot YAML; raises :class:`RobotConfigError` with the reason."""
+    try:
+        with open(path) as handle:
+            data = yaml.safe_load(handle)
+    except (OSError, UnicodeDecodeError) as error:
+        raise RobotConfigError(f'{path}: cannot read it: {error}') from None
+    except yaml.YAMLError as error:
+        raise RobotConfigError(f'{path}: not YAML: {error}'.replace('\n', ' ')) from None
+    section = data.get(ROBOT_SECTION) if isinstance(data, dict) else None
+    settings = section.get('ros__parameters') if isinstance(section, dict) else None
+    if not isinstance(settings, dict):
+        raise RobotConfigError(f'{path}: no {ROBOT_SECTION}: ros__parameters: mapping')
+    unknown = sorted(set(settings) - set(ROBOT_KEYS))
+    if unknown:
+        raise RobotConfigError(f'{path}: unknown {ROBOT_SECTION} keys {unknown} (known: '
+                               f'{sorted(ROBOT_KEYS)})')
+    for key, value in settings.items():
+        if not isinstance(value, ROBOT_KEYS[key]):
+            raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key} must be a '
+                                   f'{ROBOT_KEYS[key].__name__}, got {value!r}')
+    remap = settings.get('remap', {})
+    if not all(isinstance(target, str) and target for target in remap.values()):
+        raise RobotConfigError(f'{path}: every {ROBOT_SECTION}.remap value must be a topic '
+                               f'name, got {remap!r}')
+    for node in ROBOT_NODES:
+        if node in data and not isinstance((data[node] or {}).get('ros__parameters'), dict):
+            raise RobotConfigError(f'{path}: {node} has no ros__parameters: mapping')
+    values = {key: value for key, value in settings.items() if key != 'remap'}
+    return RobotConfig(path=os.path.abspath(path), remap=tuple(remap.items()), **values)
+
+
+def recorded_topics(remap) -> list:
+    """Name the recorder's default topics under the robot's remaps (``scan: /base/scan``)."""
+    targets = {'/' + source.lstrip('/'): target for source, target in remap}
+    return [targets.get(topic, topic) for topic in DEFAULT_TOPICS]
+
+
+def robot_commands(config: RobotConfig):
+    """``(name, argv)`` of every process on a robot, the policy first and the recorder last."""
+    python = [sys.executable, '-m']
+    ros = ['--ros-args', '--params-file', config.path]
+    for source, target in config.remap:
+        ros += ['-r', f'{source}:={target}']
+    weights = ['-p', f'checkpoint:={config.checkpoint}'] if config.checkpoint else []
+    policy = 'macn_nav.nodes.managed_policy_node' if config.managed else \
+        'macn_nav.nodes.policy_node'
+    commands = [('policy_node', python + [policy] + ros + weights),
+                ('goal_checker', python + ['macn_nav.nodes.goal_checker'] + ros)]
+    if config.learner:
+        commands.append(('learner_node', python + ['macn_nav.nodes.learner_node'] + ros +
+                         weights))
+    if config.record:
+        commands.append(('recorder', python + ['macn_nav.cli.bag', 'record', '-o',
+                                               config.record, *recorded_topics(config.remap)]))
+    return commands
+
+
+def activate_managed(processes, stopping, node='policy_node', timeout=120.0):
+    """
+    Take managed node ``node`` through configure and activate; None, or why it did not.
+
+    Gives up when ``stopping()``, when a process exits, or after ``timeout`` s.
+    """
+    import rclpy
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    client_node = rclpy.create_node('macn_robot', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(client_node)
+    client = client_node.create_client(ChangeState, f'/{node}/change_state')
     deadline = time.monotonic() + timeout
-    for _, process, log in processes:
-        try:
-            process.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
-        log.close()
+
+    def wait(done, what):
+        while not done():
+            exited = first_exit(processes)
+            if exited is not None:
+                return f'{exited[0]} exited with {exited[1]} during {what}'
+            if stopping():
+                return f'stopped during {what}'
+            if time.monotonic() > deadline:
+                return f'no {what} within {timeout} s'
+            executor.spin_once(timeout_sec=0.1)
+        return None
+    try:
+        problem = wait(client.service_is_ready, f'{node}/change_state service')
+        for transition in ('configure', 'activate'):
+            if problem is not None:
+                break
+            transition_id = getattr(Transition, f'TRANSITION_{transition.upper()}')
+            future = client.call_async(ChangeState.Request(
+                transition=Transition(id=transition_id)))
+            problem = wait(future.done, transition)
+            if problem is None and not future.result().success:
+                problem = f'{node} refused to {transition} (its log says why)'
+    finally:
+        executor.shutdown()
+        client_node.destroy_node()
+        context.try_shutdown()
+    return problem
 
 
 def run_episodes(args, processes):

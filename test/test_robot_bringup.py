@@ -1,0 +1,185 @@
+"""
+``macn_robot``: the robot stack from one YAML; sim_bridge, started apart, stands in for the robot.
+
+The bring-up is given only topic names (remapped to a ``/base`` namespace, as a robot's driver
+would publish them) and never learns that a simulator is behind them.
+"""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+
+from geometry_msgs.msg import TwistStamped
+from macn_nav.bags import BagReader
+from macn_nav.bringup import load_robot_config, robot_commands, RobotConfigError
+from macn_nav.cli import robot
+from macn_nav.events import EPISODE_TOPIC, EpisodeEvent
+from macn_nav.nodes.qos import latched_qos
+from nav_msgs.msg import Odometry
+import pytest
+from rcl_interfaces.srv import GetParameters
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+import yaml
+
+from ros_harness import REPO_ROOT  # noqa: I100 - test helper module
+
+ROBOT = [sys.executable, '-m', 'macn_nav.cli.robot']
+BASE = {'scan': '/base/scan', 'cmd_vel': '/base/cmd_vel', 'odom': '/base/odom'}
+
+
+def write_config(path, **settings):
+    """Write a robot YAML: ``settings`` for macn_robot, a TwistStamped policy, odometry goals."""
+    sections = {
+        'macn_robot': {'ros__parameters': {'log_dir': str(path.parent / 'logs'),
+                                           'remap': dict(BASE), **settings}},
+        'policy_node': {'ros__parameters': {'cmd_vel_stamped': True,
+                                            'cmd_vel_frame_id': 'scarab'}},
+        # A goal far away: the episode runs until the test ends it.
+        'goal_checker': {'ros__parameters': {'pose_source': 'odometry', 'goal.x': 50.0,
+                                             'goal.y': 50.0, 'goal.radius': 0.5}},
+    }
+    path.write_text(yaml.safe_dump(sections))
+    return path
+
+
+def test_the_shipped_yaml_starts_the_policy_and_the_goal_checker():
+    config = load_robot_config(REPO_ROOT / 'params' / 'robot.yaml')
+    commands = dict(robot_commands(config))
+    assert list(commands) == ['policy_node', 'goal_checker']
+    for argv in commands.values():
+        assert argv[argv.index('--params-file') + 1] == config.path
+        assert '-r' in argv and 'scan:=/scan' in argv and 'pose:=/vicon/scarab/pose' in argv
+    assert 'macn_nav.nodes.policy_node' in commands['policy_node']
+    assert not any('checkpoint:=' in arg for arg in commands['policy_node'])
+
+
+def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
+    path = write_config(tmp_path / 'robot.yaml', checkpoint='/w/ft.safetensors', managed=True,
+                        learner=True, record=str(tmp_path / 'bag'))
+    commands = dict(robot_commands(load_robot_config(path)))
+    assert list(commands) == ['policy_node', 'goal_checker', 'learner_node', 'recorder']
+    assert 'macn_nav.nodes.managed_policy_node' in commands['policy_node']
+    for name in ('policy_node', 'learner_node'):
+        argv = commands[name]
+        # After the params file, so that it wins over the node's section.
+        assert argv.index('checkpoint:=/w/ft.safetensors') > argv.index('--params-file')
+    assert not any('checkpoint' in arg for arg in commands['goal_checker'])
+    recorder = commands['recorder']
+    assert recorder[recorder.index('-o') + 1] == str(tmp_path / 'bag')
+    assert {'/base/scan', '/base/cmd_vel', '/base/odom', '/macn/decision'} <= set(recorder)
+    assert '/scan' not in recorder
+
+
+@pytest.mark.parametrize('text, reason', [
+    ('policy_node: {ros__parameters: {}}\n', 'no macn_robot: ros__parameters'),
+    ('macn_robot: {ros__parameters: {learnr: true}}\n', "unknown macn_robot keys ['learnr']"),
+    ('macn_robot: {ros__parameters: {learner: 1}}\n', 'macn_robot.learner must be a bool'),
+    ('macn_robot: {ros__parameters: {remap: {scan: 3}}}\n', 'must be a topic name'),
+    ('macn_robot: {ros__parameters: {}}\ngoal_checker: {goal.x: 1.0}\n',
+     'goal_checker has no ros__parameters'),
+    ('macn_robot: [\n', 'not YAML'),
+])
+def test_a_yaml_it_cannot_use_is_one_line_and_exit_2(tmp_path, capsys, text, reason):
+    path = tmp_path / 'robot.yaml'
+    path.write_text(text)
+    with pytest.raises(RobotConfigError, match='robot.yaml: '):
+        load_robot_config(path)
+    assert robot.main([str(path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and reason in err and str(path) in err, err
+
+
+def test_the_robot_bring_up_imports_no_simulator():
+    code = ('import json, sys, macn_nav.cli.robot; print(json.dumps(sorted({name.split(".")[0] '
+            "for name in sys.modules} & {'pybullet', 'gymnasium', 'sim_bridge'})))")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0 and json.loads(result.stdout) == [], result.stderr
+
+
+def start_stand_in_robot(launch):
+    """sim_bridge on the base's topics, taking TwistStamped like a Jazzy diff_drive_controller."""
+    remaps = [item for source, target in BASE.items() for item in ('-r', f'{source}:={target}')]
+    return launch([sys.executable, '-m', 'sim_bridge.node', '--ros-args', '-p',
+                   'cmd_vel_stamped:=true', *remaps], name='sim_bridge',
+                  ready_line='simulating circuit')
+
+
+def is_zero(message) -> bool:
+    return (message.twist.linear.x, message.twist.angular.z) == (0.0, 0.0)
+
+
+def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launch, ros_node,
+                                                                           tmp_path):
+    sim = start_stand_in_robot(launch)
+    bag = tmp_path / 'bag'
+    config = write_config(tmp_path / 'robot.yaml', managed=True, record=str(bag))
+    bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
+                     timeout=180.0)
+    for name in ('policy_node', 'goal_checker', 'recorder'):
+        log = bringup.search(rf'^{name}: pid \d+, log (\S+)')
+        assert log and os.path.isfile(log.group(1)), bringup.log()
+
+    commands, odoms, events = [], [], []
+    node = ros_node.node
+    node.create_subscription(TwistStamped, '/base/cmd_vel', commands.append, 10)
+    node.create_subscription(Odometry, '/base/odom', odoms.append, 10)
+    node.create_subscription(String, EPISODE_TOPIC,
+                             lambda m: events.append(EpisodeEvent.from_json(m.data)),
+                             latched_qos())
+    start = node.create_client(Trigger, '/goal_checker/start_episode')
+    assert start.wait_for_service(timeout_sec=30.0)
+
+    def started_with_a_pose():
+        # The goal checker follows the base's odometry: a start event knows the pose. One
+        # started before its first odometry message does not; the operator starts again.
+        starts = sum(e.event == 'start' for e in events)
+        future = start.call_async(Trigger.Request())
+        assert ros_node.spin_until(future.done, timeout=30.0) and future.result().success
+        ros_node.spin_until(lambda: sum(e.event == 'start' for e in events) > starts,
+                            timeout=10.0)
+        return any(e.event == 'start' and e.pose is not None for e in events)
+    assert ros_node.spin_until(started_with_a_pose, timeout=60.0), events
+    assert ros_node.spin_until(lambda: odoms, timeout=30.0)
+    origin = odoms[-1].pose.pose.position
+
+    def driven():
+        position = odoms[-1].pose.pose.position
+        return any(not is_zero(c) for c in commands) and math.hypot(
+            position.x - origin.x, position.y - origin.y) > 0.05
+    assert ros_node.spin_until(driven, timeout=60.0), bringup.log()
+    assert {c.header.frame_id for c in commands} == {'scarab'}
+
+    # Ctrl-C: forwarded to every node; the policy's final zero is the last command, recorded.
+    assert bringup.stop(signal.SIGINT, timeout=60.0) == 0, bringup.log()
+    assert ros_node.spin_until(lambda: is_zero(commands[-1]), timeout=10.0)
+    bringup.wait_for_line(r'^stopped: policy_node 0, goal_checker 0, recorder 0', timeout=5.0)
+    recorded = [deserialize_message(message.data, TwistStamped)
+                for message in BagReader(bag).messages(topics=['/base/cmd_vel'])]
+    assert any(not is_zero(c) for c in recorded) and is_zero(recorded[-1])
+    assert sim.running(), 'the bring-up touched the robot'
+
+
+def test_macn_robot_exits_non_zero_when_a_node_dies(launch, ros_node, tmp_path):
+    config = write_config(tmp_path / 'robot.yaml')
+    bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
+                     timeout=180.0)
+    # Both nodes up (their services answer), then the policy dies.
+    for service in ('/goal_checker/start_episode', '/policy_node/get_parameters'):
+        client = ros_node.node.create_client(
+            Trigger if 'episode' in service else GetParameters, service)
+        assert client.wait_for_service(timeout_sec=60.0), service
+    policy = int(bringup.search(r'^policy_node: pid (\d+)').group(1))
+    checker = int(bringup.search(r'^goal_checker: pid (\d+)').group(1))
+    os.kill(policy, signal.SIGKILL)
+    assert bringup.process.wait(timeout=60.0) == 1, bringup.log()
+    died = bringup.wait_for_line(r'error: policy_node exited with -9; its log: (\S+);',
+                                 timeout=5.0)
+    assert died.group(1).endswith('policy_node.log')
+    bringup.wait_for_line(r'^stopped: policy_node -9, goal_checker 0', timeout=5.0)
+    assert not os.path.exists(f'/proc/{checker}'), 'the goal checker was left running'
