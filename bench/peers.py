@@ -27,28 +27,35 @@ from ablation import episodes_to, mean_std, report, success_cells  # noqa: I100
 from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
 from macn_nav.training.curves import plot_learning_curves
+from macn_nav.training.settings import default_preset, load_preset, TrainSettings
+from macn_nav.training.starts import RouteStarts
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
+from sim_bridge.worlds import get_world
 import torch
 
 PEERS = ('a2c', 'ppo', 'recurrent_ppo')
-FIELDS = ('episode', 'env_steps', 'outcome', 'reward', 'length', 'rolling_success',
+FIELDS = ('episode', 'env_steps', 'route_start', 'outcome', 'reward', 'length', 'rolling_success',
           'rolling_reward')
 
 
 class EpisodeLog:
     """Outcomes of every finished training episode, across the vectorised envs."""
 
-    def __init__(self, window: int = 100):
+    def __init__(self, window: int = 100, all_route_starts: bool = False):
         self.rows, self.window, self.env_steps = [], window, 0
+        self.counted, self.all_route_starts = [], all_route_starts
 
-    def add(self, outcome: str, reward: float, length: int):
-        recent = self.rows[-(self.window - 1):] + [{'outcome': outcome, 'reward': reward}]
+    def add(self, outcome: str, reward: float, length: int, route_start: bool = False):
+        """Log one episode; route starts count in the rolling figures only if all are."""
+        if self.all_route_starts or not route_start:
+            self.counted = (self.counted + [(outcome == 'goal', reward)])[-self.window:]
         self.rows.append({
-            'episode': len(self.rows) + 1, 'env_steps': self.env_steps, 'outcome': outcome,
-            'reward': reward, 'length': length,
-            'rolling_success': np.mean([row['outcome'] == 'goal' for row in recent]),
-            'rolling_reward': np.mean([row['reward'] for row in recent])})
+            'episode': len(self.rows) + 1, 'env_steps': self.env_steps,
+            'route_start': int(route_start), 'outcome': outcome, 'reward': reward,
+            'length': length,
+            'rolling_success': np.mean([goal for goal, _ in self.counted] or [0.0]),
+            'rolling_reward': np.mean([total for _, total in self.counted] or [0.0])})
 
     def write(self, path: Path):
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -59,14 +66,26 @@ class EpisodeLog:
 
 
 class Logged(gym.Wrapper):
-    """Scales the reward for learning; logs each episode's outcome and unscaled reward."""
+    """
+    Scales the reward for learning; logs each episode's outcome and unscaled reward.
 
-    def __init__(self, env, log: EpisodeLog, reward_scale: float):
+    With ``route_starts``, a ``route_fraction`` share of the episodes starts on the world's
+    route, drawn as ``macn_train`` draws them (:class:`~macn_nav.training.starts.RouteStarts`).
+    """
+
+    def __init__(self, env, log: EpisodeLog, reward_scale: float, route_starts=None,
+                 route_fraction: float = 0.0, seed: int = 0):
         super().__init__(env)
         self.log, self.reward_scale, self.total = log, reward_scale, 0.0
+        self.route_starts, self.route_fraction = route_starts, route_fraction
+        self.rng, self.route_start = np.random.default_rng(seed), False
 
     def reset(self, **kwargs):
         self.total = 0.0
+        self.route_start = (self.route_starts is not None
+                            and self.rng.random() < self.route_fraction)
+        if self.route_start:
+            kwargs['options'] = {'start': self.route_starts.sample(self.rng)}
         return self.env.reset(**kwargs)
 
     def step(self, action):
@@ -74,7 +93,7 @@ class Logged(gym.Wrapper):
         self.total += reward
         self.log.env_steps += 1
         if terminated or truncated:
-            self.log.add(info['outcome'], self.total, info['steps'])
+            self.log.add(info['outcome'], self.total, info['steps'], self.route_start)
         return observation, reward * self.reward_scale, terminated, truncated, info
 
 
@@ -113,10 +132,19 @@ def run_peer(name, world, seed, args) -> dict:
     """Train and score one peer for one seed."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    log = EpisodeLog()
-    venv = DummyVecEnv([lambda: Logged(ScarabNavEnv(world, random_start=True), log,
-                                       args.reward_scale)
-                        for _ in range(args.num_envs)])
+    log = EpisodeLog(all_route_starts=args.route_start_fraction >= 1.0)
+    route = None
+    if args.route_start_fraction > 0.0:
+        world_spec = get_world(world)
+        route = RouteStarts(world_spec.route,
+                            goal_margin=getattr(world_spec.goal, 'radius', 0.5) + 0.3)
+
+    def make_env(index):
+        return lambda: Logged(
+            ScarabNavEnv(world, random_start=not args.fixed_start,
+                         collision_reward=args.collision_reward),
+            log, args.reward_scale, route, args.route_start_fraction, seed + 1000 * index)
+    venv = DummyVecEnv([make_env(index) for index in range(args.num_envs)])
     venv.seed(seed)
     model = build_peer(name, venv, seed)
     started = time.monotonic()
@@ -139,7 +167,8 @@ def run_macn(world, seed, args) -> dict:
     """Our ``ma_ac_ar`` preset on the same step budget, scored with ``macn_eval``."""
     directory = args.out / world / 'macn_ma_ac_ar' / f'seed_{seed}'
     run, rows, wall, sampled, greedy = train_and_score(
-        world, {'seed': seed, 'steps': args.steps, 'episodes': None, 'num_envs': args.num_envs},
+        world, {'seed': seed, 'steps': args.steps, 'episodes': None, 'num_envs': args.num_envs,
+                **env_settings(args)},
         directory, f'bench/peers.py {world} macn {seed}', args.eval_episodes, seed)
     return {'peer': 'macn_ma_ac_ar', 'world': world, 'seed': seed,
             'env_steps': run.progress.env_steps, 'episodes': run.progress.episodes,
@@ -165,6 +194,30 @@ def table(cells, args) -> str:
     return '\n'.join(lines) + '\n'
 
 
+ENV_SETTINGS = ('route_start_fraction', 'collision_reward', 'random_start')
+"""The training-env settings every peer shares with ``macn_train`` (the reward scale too)."""
+
+
+def env_settings(args) -> dict:
+    """Return the env settings of this comparison as :class:`TrainSettings` keys."""
+    return {'route_start_fraction': args.route_start_fraction,
+            'collision_reward': args.collision_reward, 'random_start': not args.fixed_start,
+            'a2c': {**args.preset.a2c.to_dict(), 'reward_scale': args.reward_scale}}
+
+
+def resolve_env_settings(args) -> None:
+    """Fill the env flags that were not given from the world's ``macn_train`` preset."""
+    preset = default_preset(args.world)
+    args.preset = load_preset(preset) if preset is not None else TrainSettings(world=args.world)
+    if args.route_start_fraction is None:
+        args.route_start_fraction = args.preset.route_start_fraction
+    if args.collision_reward is None:
+        args.collision_reward = args.preset.collision_reward
+    if args.reward_scale is None:
+        args.reward_scale = args.preset.a2c.reward_scale
+    args.fixed_start = args.fixed_start or not args.preset.random_start
+
+
 def main(argv=None) -> int:
     """Train every peer for every seed, write the table and curves, print the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
@@ -176,10 +229,19 @@ def main(argv=None) -> int:
     parser.add_argument('--seeds', nargs='+', type=int, default=[0])
     parser.add_argument('--steps', type=int, default=400_000, help='env steps per run')
     parser.add_argument('--num-envs', type=int, default=16)
-    parser.add_argument('--reward-scale', type=float, default=0.01)
+    parser.add_argument('--reward-scale', type=float,
+                        help="factor on the rewards the learner sees (default: the preset's)")
+    parser.add_argument('--route-start-fraction', type=float,
+                        help='share of training episodes started on the route (default: '
+                        "the preset's)")
+    parser.add_argument('--fixed-start', action='store_true',
+                        help="train from the world's fixed start instead of its start region")
+    parser.add_argument('--collision-reward', type=float,
+                        help="reward of a collision step (default: the preset's)")
     parser.add_argument('--eval-episodes', type=int, default=50)
     parser.add_argument('--out', type=Path, default=Path('runs/peers'))
     args = parser.parse_args(argv)
+    resolve_env_settings(args)
     try:
         import sb3_contrib  # noqa: F401
         import stable_baselines3  # noqa: F401

@@ -25,6 +25,9 @@ learner_node:
     reward_scale: 0.01          # rewards x this in the update, as in the weights' training, [1e-6, 1e3]
     learning_rate: 0.0001       # Adam (paper: 1e-4), [1e-7, 1]
     max_grad_norm: 0.5          # global gradient-norm clip, [1e-3, 100]
+    normalize_advantages: false           # standardise A_t per rollout (not in the paper)
+    state_prediction_per_feature: false   # L_SP as a mean over features (not in the paper)
+    reward_prediction_scaled: false       # RP predicts the scaled reward (not in the paper)
     gate.episodes: 5            # K: episodes of new weights vs K of the last good ones, [1, 1000]
     gate.return_margin: 0.2     # roll back when the mean return drops by more than 20 %, [0, 100]
     gate.success_margin: 0.2    # ... or the success rate drops by more than 0.2, [0, 1]

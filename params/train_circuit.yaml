@@ -1,18 +1,20 @@
-# macn_train preset for circuit; flags override it. Keys: the fields of
-# macn_nav.training.settings.TrainSettings.
-# Paper §V.A defaults unless a comment says otherwise; the deviations are what made training
-# work here (BENCHMARKS.md, "Training"): rewards scaled by 0.01, gamma 0.99, and a DAgger
-# warm start from a privileged path teacher before pure A2C (+AR).
+# macn_train preset for circuit: the default recipe, learning from reward alone (no teacher).
+# Keys: the fields of macn_nav.training.settings.TrainSettings; flags override them.
+# The paper's recipe is params/train_paper_circuit.yaml; every deviation from it is named
+# here with "not in the paper" and has its own ablation row in BENCHMARKS.md ("Recipe").
 world: circuit
 variant: ma_ac_ar
-episodes: 2500              # paper Table I: 4,000 training episodes
+episodes: null              # no episode budget: the step budget below
+steps: 300000              # environment-step budget (the paper counts 4,000 episodes)
 num_envs: 16                # parallel actors (not given in the paper)
 seed: 0
-random_start: true          # starts drawn from the world's start region
-route_start_fraction: 0.5   # share of episodes started anywhere on the route
-imitation_episodes: 1000    # DAgger warm start from sim_bridge.scripted.PathTeacher (not in the paper)
+random_start: true          # not in the paper: starts drawn from the world's start region
+route_start_fraction: 0.5   # not in the paper: share of episodes started on the route
+imitation_episodes: 0       # no teacher (the paper's setting)
 randomization: nominal
 episode_steps: 500          # paper: 500-step episodes
+collision_reward: -100.0    # not in the paper's text (its Table I implies a crash penalty)
+initialisation: orthogonal  # not in the paper: orthogonal weights, near-uniform first policy
 checkpoint_every: 250
 rolling_window: 100
 a2c:
@@ -26,6 +28,9 @@ a2c:
   state_prediction_bound: 2.0    # paper: eta_SP
   reward_prediction_bound: 2.0   # paper: eta_RP
   reward_scale: 0.01        # not in the paper: keeps the value error from swamping the update
-  imitation_weight: 1.0     # lambda_IM of the warm start (not in the paper)
   learning_rate: 0.0005     # paper: 1e-4
-  max_grad_norm: 0.5
+  max_grad_norm: 0.5        # not given in the paper: the usual A2C value
+  normalize_advantages: true          # not in the paper
+  bootstrap_truncation: true          # not in the paper: a time limit is not a terminal state
+  state_prediction_per_feature: true  # not in the paper: L_SP stays inside eta_SP
+  reward_prediction_scaled: true      # not in the paper: RP predicts the scaled reward

@@ -4,11 +4,12 @@ The navigation task on B robots at once: actions, rewards, episode ends, randomi
 Per step (paper §IV): each robot's action index becomes ``(forward_speed, angular_rate)`` from the
 :class:`~macn_nav.actions.ActionSet`, held for one control period. Reward ``r_t``: +1 for a step
 that ends without collision, plus the world's goal reward (500 or 1000) on the step that reaches
-the goal; a collision step earns 0 and ends the episode. Episode ends, checked in this order:
-collision (body contact, or a true beam shorter than ``ScarabConfig.collision_range``) ->
-``outcome = 'collision'``; goal (:func:`~macn_nav.goal.goal_reached` on the true pose) ->
-``'goal'``; otherwise after ``max_steps`` steps ``truncated`` with ``'timeout'``; ``None`` while
-running.
+the goal; a collision step earns ``collision_reward`` (default 0, the paper's text; its Table I
+has negative averages, so its environment most likely penalised crashes) and ends the episode.
+Episode ends, checked in this order: collision (body contact, or a true beam shorter than
+``ScarabConfig.collision_range``) -> ``outcome = 'collision'``; goal
+(:func:`~macn_nav.goal.goal_reached` on the true pose) -> ``'goal'``; otherwise after
+``max_steps`` steps ``truncated`` with ``'timeout'``; ``None`` while running.
 
 Observations are the model input of the delivered scan (latency, noise and dropouts applied),
 float32 ``(B, beams)``; ``info`` holds the delivered raw ``ranges`` (REP 117), the true ``pose``
@@ -39,14 +40,24 @@ class EpisodeBatch:
     def __init__(self, world='circuit', num_envs: int = 1, action_set: ActionSet = ActionSet(),
                  spec: ScanSpec = ScanSpec(), robot: ScarabConfig = ScarabConfig(),
                  randomization='nominal', random_start: bool = False,
-                 max_steps: int = MAX_STEPS, ray_threads: int = 1, world_options=None):
-        """``world``: a name for :func:`~sim_bridge.worlds.get_world` or a WorldSpec."""
+                 max_steps: int = MAX_STEPS, ray_threads: int = 1, world_options=None,
+                 collision_reward: float = 0.0):
+        """
+        ``world``: a name for :func:`~sim_bridge.worlds.get_world` or a WorldSpec.
+
+        ``collision_reward``: the reward of a step that ends in a collision (finite, <= 0).
+        """
         self.world: WorldSpec = world if isinstance(world, WorldSpec) else get_world(
             world, **(world_options or {}))
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise SimError(f'num_envs must be a positive integer, got {num_envs!r}')
         if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
             raise SimError(f'max_steps must be a positive integer, got {max_steps!r}')
+        if isinstance(collision_reward, bool) or not isinstance(
+                collision_reward, (int, float)) or not -1e6 <= collision_reward <= 0.0:
+            raise SimError(f'collision_reward must be a number in [-1e6, 0], got '
+                           f'{collision_reward!r}')
+        self.collision_reward = float(collision_reward)
         if random_start and self.world.start_region is None:
             raise SimError(f'world {self.world.name} has no start region for random starts')
         self.num_envs, self.action_set, self.spec, self.robot = num_envs, action_set, spec, robot
@@ -161,7 +172,8 @@ class EpisodeBatch:
         reached = ~collided & inside(self.poses[:, 0], self.poses[:, 1], self.world.goal)
         terminated = collided | reached
         truncated = ~terminated & (self.steps >= self.max_steps)
-        rewards = np.where(collided, 0.0, 1.0) + np.where(reached, self.world.goal_reward, 0.0)
+        rewards = (np.where(collided, self.collision_reward, 1.0)
+                   + np.where(reached, self.world.goal_reward, 0.0))
         self.running &= ~(terminated | truncated)
         infos: List[dict] = []
         for index in envs:

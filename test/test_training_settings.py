@@ -6,12 +6,32 @@ from macn_nav.training.settings import default_preset, load_preset, TrainError, 
 import pytest
 
 
-@pytest.mark.parametrize('world', ['circuit', 'circuit2', 'levine_world'])
+WORLDS = ['circuit', 'circuit2', 'levine_world']
+
+
+@pytest.mark.parametrize('world', WORLDS)
 def test_the_shipped_presets_load_without_warnings(world):
-    with warnings.catch_warnings():
-        warnings.simplefilter('error')
-        settings = load_preset(default_preset(world))
-    assert settings.world == world
+    for name in (f'train_{world}.yaml', f'train_paper_{world}.yaml',
+                 f'train_teacher_{world}.yaml'):
+        with warnings.catch_warnings():
+            warnings.simplefilter('error')
+            settings = load_preset(default_preset(world).parent / name)
+        assert settings.world == world, name
+
+
+@pytest.mark.parametrize('world', WORLDS)
+def test_the_default_recipe_has_no_teacher_and_the_paper_preset_no_deviation(world):
+    default = load_preset(default_preset(world))
+    assert default.imitation_episodes == 0 and default.demonstration_fraction == 0.0
+    paper = load_preset(default_preset(world).parent / f'train_paper_{world}.yaml')
+    a2c = paper.a2c
+    assert (a2c.discount, a2c.learning_rate, a2c.reward_scale, a2c.rollout_steps) == \
+        (0.95, 1e-4, 1.0, 30)
+    assert not (a2c.normalize_advantages or a2c.bootstrap_truncation
+                or a2c.state_prediction_per_feature or a2c.reward_prediction_scaled)
+    assert (paper.imitation_episodes, paper.route_start_fraction, paper.collision_reward,
+            paper.initialisation, paper.random_start, paper.episodes) == \
+        (0, 0.0, 0.0, 'default', False, 4000)
 
 
 def test_the_old_fine_tune_key_still_sets_the_a2c_phase_rate_with_a_warning():

@@ -64,8 +64,10 @@ class LearnerConfig:
         default=A2CConfig(discount=0.99, reward_scale=0.01),
         # No ``a2c.`` prefix: learner_node's names from the start, and rclpy silently ignores
         # overrides of undeclared names, so a rename would drop old settings unnoticed. No
-        # imitation weight: the robot's rollouts have no expert labels for it to act on.
-        metadata={'prefix': '', 'ranges': A2C_RANGES, 'fixed': ('imitation_weight',)})
+        # imitation weight: the robot's rollouts have no expert labels for it to act on; no
+        # truncation bootstrap: a robot episode ends by goal, collision or abort, never a cap.
+        metadata={'prefix': '', 'ranges': A2C_RANGES,
+                  'fixed': ('imitation_weight', 'bootstrap_truncation')})
     """
     The update's hyper-parameters (``T`` = 30-step returns, gamma, alpha, beta, lambdas).
 

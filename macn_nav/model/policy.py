@@ -18,6 +18,7 @@ The recurrent state (:class:`LSTMState` or :class:`DNCState`) is reset wherever
 training path that recomputes ``T`` steps from a saved state (used by the update).
 """
 
+import math
 from typing import NamedTuple, Optional, Union
 
 from macn_nav.model.auxiliary import AuxiliaryHeads
@@ -240,6 +241,23 @@ class MACNPolicy(nn.Module):
             raise ModelError('scans must be normalised into [0, 1] (see macn_nav.scan); '
                              'got values outside it or NaN')
         return scans
+
+
+def orthogonal_initialise(policy: MACNPolicy) -> None:
+    """
+    Re-initialise ``policy`` in place the SB3 / PPO way (not in the paper).
+
+    Every linear and convolution weight orthogonal at gain sqrt(2) (ReLU layers), the actor's
+    output layer at 0.01 (a near-uniform first policy) and the critic's at 1, all their biases
+    zero; the LSTM's forget gate stays biased open (:func:`_open_forget_gate`).
+    """
+    with torch.no_grad():
+        for module in policy.modules():
+            if isinstance(module, (nn.Linear, nn.Conv2d)):
+                nn.init.orthogonal_(module.weight, gain=math.sqrt(2.0))
+                nn.init.zeros_(module.bias)
+        nn.init.orthogonal_(policy.actor.weight, gain=0.01)
+        nn.init.orthogonal_(policy.critic.weight, gain=1.0)
 
 
 def build_policy(variant, model_config: Optional[ModelConfig] = None, action_count: int = 5,

@@ -61,6 +61,37 @@ class A2CConfig:
     learning_rate: float = 1e-4
     """Adam step size (paper §IV.A: 0.0001)."""
 
+    normalize_advantages: bool = False
+    """
+    Standardise the advantages ``A_t`` over the rollout (zero mean, unit deviation) before the
+    policy term (not in the paper; PPO/SB3 practice): the policy gradient then has the same
+    scale whatever the reward scale, instead of being dwarfed by the value gradient.
+    """
+
+    bootstrap_truncation: bool = False
+    """
+    Where an episode ends by its step cap (``truncated``, not ``terminated``), bootstrap the
+    return from ``gamma V(s_final)`` instead of treating the cut as terminal (not in the
+    paper; SB3 does it): a time limit is not part of the task, so the critic should not learn
+    that surviving step 499 is worth nothing more.
+    """
+
+    state_prediction_per_feature: bool = False
+    """
+    ``L_SP`` as the mean over the ``F`` features, ``1/(2F) ||phi_hat - phi||^2``, instead of
+    their sum (paper eq. (9): the sum). With the sum over 64 features in ``[-1, 1]``, ``L_SP``
+    leaves ``[-eta_SP, eta_SP]`` within a few updates and ``r_SP`` becomes the constant 1.5 of
+    eq. (10) on every step, a survival bonus with no information; the mean stays inside the
+    bound, so ``r_SP`` is the prediction error itself (a curiosity bonus).
+    """
+
+    reward_prediction_scaled: bool = False
+    """
+    Train RP on ``reward_scale * r_t``, the reward the returns use, instead of the raw ``r_t``
+    (not in the paper, which has no reward scale): the raw +500 goal step alone gives
+    ``L_RP`` ~ 125,000 and drives the shared encoder, and ``r_RP`` is then 1.5 everywhere.
+    """
+
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (not given in the paper; the usual A2C value)."""
 
@@ -71,6 +102,8 @@ class A2CConfig:
                           f'{self.rollout_steps!r}')
         for field in fields(self):
             value = getattr(self, field.name)
+            if field.type is bool and not isinstance(value, bool):
+                raise RLError(f'A2CConfig.{field.name} must be true or false, got {value!r}')
             number = isinstance(value, (int, float)) and not isinstance(value, bool)
             if field.type is float and not (number and math.isfinite(value) and value >= 0.0):
                 raise RLError(f'A2CConfig.{field.name} must be a finite number >= 0, '

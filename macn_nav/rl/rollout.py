@@ -53,6 +53,13 @@ class Rollout(NamedTuple):
     the imitation term; None when the rollout was collected without an expert.
     """
 
+    truncation_values: Optional[torch.Tensor] = None
+    """
+    ``V(s_final)`` float32 ``(T, B)`` where transition ``t`` ended its episode by the step cap
+    (truncated, not terminated), 0 elsewhere; None when the rollout does not bootstrap such
+    cuts (:attr:`A2CConfig.bootstrap_truncation`). In the critic's units (scaled returns).
+    """
+
     @property
     def dones(self) -> torch.Tensor:
         """Say, as bool ``(T, B)``, whether transition ``t`` ended its episode."""
@@ -60,18 +67,24 @@ class Rollout(NamedTuple):
 
 
 def n_step_returns(rewards: torch.Tensor, dones: torch.Tensor, bootstrap: torch.Tensor,
-                   discount: float) -> torch.Tensor:
+                   discount: float,
+                   truncation_values: Optional[torch.Tensor] = None) -> torch.Tensor:
     """
     Discounted returns within the rollout window, bootstrapped from ``V(s_T)``.
 
-    ``G_t = r_t + gamma (1 - done_t) G_{t+1}`` with ``G_T = V(s_T)``: each step sums the rest
-    of the window (at most ``T`` rewards, paper: 30-step returns) and an episode end cuts both
-    the later rewards and the bootstrap.
+    ``G_t = r_t + gamma (1 - done_t) G_{t+1} + gamma V_cut,t`` with ``G_T = V(s_T)``: each
+    step sums the rest of the window (at most ``T`` rewards, paper: 30-step returns) and an
+    episode end cuts both the later rewards and the bootstrap; ``V_cut,t`` (``truncation_values``,
+    0 unless transition ``t`` was cut by the step cap) puts back the value of the state the
+    cut left, so a time limit is not mistaken for a terminal state.
 
-    :param rewards: ``(T, B)``; :param dones: bool ``(T, B)``; :param bootstrap: ``(B,)``.
+    :param rewards: ``(T, B)``; :param dones: bool ``(T, B)``; :param bootstrap: ``(B,)``;
+        :param truncation_values: ``(T, B)`` or None.
     :returns: ``(T, B)``, without gradient.
     """
     continues = (~dones).to(rewards.dtype)
+    if truncation_values is not None:
+        rewards = rewards + discount * truncation_values.detach().to(rewards.dtype)
     returns = torch.empty_like(rewards)
     following = bootstrap.detach()
     for step in range(rewards.shape[0] - 1, -1, -1):
@@ -95,7 +108,10 @@ class RolloutStorage:
         self._next_scans = np.zeros((steps, envs, beams), dtype=np.float32)
         self._next_valid = np.zeros((steps, envs), dtype=bool)
         self._expert_actions = np.zeros((steps, envs), dtype=np.int64)
+        self._truncation_values = np.zeros((steps, envs), dtype=np.float32)
+        self._truncated = np.zeros(envs, dtype=bool)
         self._labelled = False
+        self._bootstrapped = False
         self._state = None
         self._filled = 0
 
@@ -106,9 +122,27 @@ class RolloutStorage:
         self._starts[0] = episode_start
         self._filled = 0
         self._labelled = False
+        self._bootstrapped = False
+        self._truncation_values[:] = 0.0
+
+    def bootstrap_truncated(self, values) -> None:
+        """
+        Give ``V(s_final)`` ``(B,)`` for the step just appended, read where it was truncated.
+
+        Rows of envs that were not cut are ignored; once called in a rollout, the rollout
+        carries :attr:`Rollout.truncation_values` (zeros where nothing was cut).
+        """
+        if self._filled == 0:
+            raise RLError('bootstrap_truncated needs an appended step')
+        values = np.asarray(values, dtype=np.float32).reshape(self.envs)
+        if not np.all(np.isfinite(values)):
+            raise RLError('truncation values must be finite')
+        step = self._filled - 1
+        self._truncation_values[step] = np.where(self._truncated, values, 0.0)
+        self._bootstrapped = True
 
     def append(self, actions, rewards, scans, dones, final_scans: Optional[dict] = None,
-               expert_actions=None):
+               expert_actions=None, truncated=None):
         """
         Record one environment step.
 
@@ -119,6 +153,8 @@ class RolloutStorage:
         :param final_scans: ``{env index: final observation (D,)}`` for ended episodes.
         :param expert_actions: ``a*_t`` ``(B,)`` for the observations the step acted on, given
             at every step of a rollout or at none.
+        :param truncated: bool ``(B,)``, which of the ``dones`` were cuts by the step cap (for
+            :meth:`bootstrap_truncated`); None: none were.
         """
         if self._state is None or self._filled == self.steps:
             raise RLError('RolloutStorage.append needs begin() and at most T steps')
@@ -137,6 +173,8 @@ class RolloutStorage:
         self._starts[step + 1] = dones
         self._next_scans[step] = scans
         self._next_valid[step] = ~dones
+        self._truncated = (np.zeros(self.envs, dtype=bool) if truncated is None else
+                           np.asarray(truncated, dtype=bool).reshape(self.envs) & dones)
         for env, final in (final_scans or {}).items():
             if dones[env]:
                 self._next_scans[step, env] = self._checked_scans(final, single=True)
@@ -157,7 +195,9 @@ class RolloutStorage:
                        torch.from_numpy(self._rewards.copy()),
                        torch.from_numpy(self._next_scans.copy()),
                        torch.from_numpy(self._next_valid.copy()), self._state,
-                       torch.from_numpy(self._expert_actions.copy()) if self._labelled else None)
+                       torch.from_numpy(self._expert_actions.copy()) if self._labelled else None,
+                       torch.from_numpy(self._truncation_values.copy())
+                       if self._bootstrapped else None)
 
     def _checked_scans(self, scans, single: bool = False) -> np.ndarray:
         shape = (self.beams,) if single else (self.envs, self.beams)

@@ -111,8 +111,13 @@ class Trainer:
                     actions = np.where(self.demonstrating(), labels, actions)
             observations, rewards, terminated, truncated, info = self.env.step(actions)
             dones = np.logical_or(terminated, truncated).reshape(self.envs)
-            self.storage.append(actions, rewards, observations, dones,
-                                _final_observations(info, dones), labels)
+            cut = np.asarray(truncated, dtype=bool).reshape(self.envs) & ~np.asarray(
+                terminated, dtype=bool).reshape(self.envs)
+            finals = _final_observations(info, dones)
+            self.storage.append(actions, rewards, observations, dones, finals, labels, cut)
+            if self.config.bootstrap_truncation:
+                self.storage.bootstrap_truncated(
+                    self._final_values(observations, finals, cut, decision.state))
             self._returns += np.asarray(rewards, dtype=np.float64).reshape(self.envs)
             self._lengths += 1
             for env in np.flatnonzero(dones):
@@ -123,6 +128,23 @@ class Trainer:
             self.observations, self.state, self.episode_start = observations, decision.state, dones
         self.env_steps += self.config.rollout_steps * self.envs
         return self.storage.rollout(), episodes
+
+    def _final_values(self, observations, finals: dict, cut, state) -> np.ndarray:
+        """
+        ``V(s_final)`` ``(B,)`` of the episodes cut by the step cap this step (0 elsewhere).
+
+        The final scan goes through the policy with the state it would have carried into that
+        step; greedy, so the action sampling's random stream is not consumed.
+        """
+        values = np.zeros(self.envs, dtype=np.float32)
+        rows = [env for env in np.flatnonzero(cut) if env in finals]
+        if rows:
+            scans = np.array(observations, dtype=np.float32, copy=True)
+            for env in rows:
+                scans[env] = finals[env]
+            decided = self.policy.act(scans, state, False, greedy=True).values
+            values[rows] = decided[rows]
+        return values
 
     @property
     def counters(self) -> dict:

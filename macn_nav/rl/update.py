@@ -8,10 +8,14 @@ For a rollout of ``T x B`` transitions the update
    the trained reward ``r_t + r_SP + r_RP`` (pseudo-rewards bounded by ``eta``, no gradient;
    paper §II.B, eq. (14) prints ``r_t + r_SP + r_AP``, but its text gives AP no pseudo-reward:
    the second term is the reward-prediction one of eq. (12), which the paper also calls
-   ``r_SP``);
+   ``r_SP``); with ``state_prediction_per_feature`` ``L_SP`` is the mean over the features
+   instead of the sum, and with ``reward_prediction_scaled`` RP predicts
+   ``reward_scale * r_t`` (both not in the paper, see :class:`A2CConfig`);
 3. computes the n-step returns ``V_t^targ`` of the trained reward times ``reward_scale``,
-   bootstrapped from ``V(s_T)`` and the advantage
-   ``A_t = V_t^targ - V(s_t)`` (no gradient through the target);
+   bootstrapped from ``V(s_T)`` (and, with ``bootstrap_truncation``, from
+   ``gamma V(s_final)`` where the step cap cut an episode) and the advantage
+   ``A_t = V_t^targ - V(s_t)`` (no gradient through the target), standardised over the
+   rollout with ``normalize_advantages``;
 4. minimises ``L_total = L_AC + lambda_SP L_SP + lambda_RP L_RP + lambda_AP L_AP`` with
    ``L_AC = -E[log pi(a_t | s_t) A_t] + alpha E[(V(s_t) - V_t^targ)^2] - beta E[S[pi](s_t)]``,
    the negated objective that the paper maximises, ``L^enc_AC = E_t[log pi(a_t | phi(s_t)) A_t
@@ -133,8 +137,13 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
     if policy.auxiliary is not None:
         valid = rollout.next_valid.flatten().to(torch.float32)
         next_features = policy.encode(rollout.next_scans.flatten(0, 1))
+        predicted_rewards = rewards.flatten() * (config.reward_scale
+                                                 if config.reward_prediction_scaled else 1.0)
         losses = policy.auxiliary(unroll.features[:-1].flatten(0, 1), actions.flatten(),
-                                  next_features, rewards.flatten())
+                                  next_features, predicted_rewards)
+        if config.state_prediction_per_feature:
+            losses = losses._replace(
+                state_prediction=losses.state_prediction / next_features.shape[1])
         state_reward = bounded_pseudo_reward(losses.state_prediction,
                                              config.state_prediction_bound) * valid
         reward_reward = bounded_pseudo_reward(losses.reward_prediction,
@@ -155,8 +164,10 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
         }
 
     returns = n_step_returns(rewards * config.reward_scale, rollout.dones, unroll.values[-1],
-                             config.discount)
+                             config.discount, rollout.truncation_values)
     advantages = returns - values.detach()
+    if config.normalize_advantages and advantages.numel() > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     log_probabilities = functional.log_softmax(logits, dim=-1)
     chosen = log_probabilities.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
     entropy = -(log_probabilities.exp() * log_probabilities).sum(dim=-1).mean()

@@ -20,7 +20,7 @@ import time
 from macn_nav.actions import ActionSet
 from macn_nav.checkpoint import CheckpointError, CheckpointMeta, load_training_state, \
     save_checkpoint, save_training_state
-from macn_nav.model.policy import build_policy
+from macn_nav.model.policy import build_policy, orthogonal_initialise
 from macn_nav.params_files import SOURCE_PARAMS_DIR
 from macn_nav.rl.trainer import Trainer
 from macn_nav.rl.update import make_optimizer
@@ -97,6 +97,10 @@ class TrainingRun:
         else:
             policy = build_policy(settings.variant, settings.model, len(self.action_set),
                                   seed=settings.seed)
+            if settings.initialisation == 'orthogonal':
+                with torch.random.fork_rng(devices=[]):
+                    torch.manual_seed(settings.seed)
+                    orthogonal_initialise(policy)
             optimizer = make_optimizer(policy, settings.a2c)
         if not resume and (directory / STATE_FILE).exists():
             raise TrainError(f'{directory} already holds a run; pass --resume to continue it '
@@ -106,7 +110,8 @@ class TrainingRun:
                                     self.scan_spec, randomization=settings.randomization,
                                     random_start=settings.random_start,
                                     max_steps=settings.episode_steps,
-                                    world_options=world_options(settings))
+                                    world_options=world_options(settings),
+                                    collision_reward=settings.collision_reward)
         route = None
         if settings.route_start_fraction > 0.0:
             world = simulator.batch.world

@@ -17,6 +17,9 @@ from macn_nav.rl.config import A2CConfig, RLError
 from macn_nav.tasks import TASKS
 import yaml
 
+INITIALISATIONS = ('default', 'orthogonal')
+"""Values of :attr:`TrainSettings.initialisation`."""
+
 RENAMED_KEYS = {'fine_tune_learning_rate': 'a2c_phase_learning_rate'}
 """Old preset keys and their new names; an old key still works, with a deprecation warning."""
 
@@ -85,6 +88,15 @@ class TrainSettings:
     is gentler on a warm-started policy than a fast imitation rate); None keeps
     ``a2c.learning_rate``. Formerly ``fine_tune_learning_rate``."""
 
+    collision_reward: float = 0.0
+    """Reward of the step that ends in a collision (the simulator's ``collision_reward``; 0:
+    the paper's text, where a crash only ends the episode and so forfeits the +1 per step)."""
+
+    initialisation: str = 'default'
+    """``default`` (torch's layer defaults) or ``orthogonal``: orthogonal weights, zero biases,
+    the actor's output layer at gain 0.01 and the critic's at 1 (SB3 / PPO practice; not in the
+    paper), so the first policy is near uniform and the heads start on the features' scale."""
+
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -119,6 +131,13 @@ class TrainSettings:
         if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
                                  or not 0.0 < rate < math.inf):
             raise TrainError(f'a2c_phase_learning_rate must be a number > 0, got {rate!r}')
+        if self.initialisation not in INITIALISATIONS:
+            raise TrainError(f'initialisation must be one of {list(INITIALISATIONS)}, got '
+                             f'{self.initialisation!r}')
+        value = self.collision_reward
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not -1e6 <= value <= 0.0:
+            raise TrainError(f'collision_reward must be a number in [-1e6, 0], got {value!r}')
         for name in ('route_start_fraction', 'demonstration_fraction'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or \
