@@ -15,6 +15,7 @@ randomization: nominal
 episode_steps: 500          # paper: 500-step episodes
 collision_reward: -100.0    # not in the paper's text (its Table I implies a crash penalty)
 initialisation: orthogonal  # not in the paper: orthogonal weights, near-uniform first policy
+learning_rate_schedule: linear  # not in the paper: the step size falls linearly to 0 by the end
 checkpoint_every: 250
 rolling_window: 100
 a2c:

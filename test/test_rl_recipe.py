@@ -2,7 +2,6 @@
 
 import copy
 
-import gymnasium
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from macn_nav.model import build_policy, ModelConfig
 from macn_nav.model.policy import orthogonal_initialise
@@ -11,33 +10,24 @@ from macn_nav.training.settings import TrainError, TrainSettings
 import numpy as np
 import pytest
 from sim_bridge.env import ScarabNavEnv
+# The tiny real Gymnasium env of the update's tests (test/ is on the path).
+from test_rl_update import EPISODE as CAP, ScanWalk  # noqa: I100
 import torch
 
 SMALL = ModelConfig(encoder_channels=4, feature_size=8, vi_iterations=2, controller_size=16,
                     memory_slots=8, word_size=4, read_heads=1, dense_size=16, auxiliary_size=8)
 GAMMA = 0.9
-CAP = 4
 
 
-class CappedWalk(gymnasium.Env):
-    """Random scans, +1 for action 1; episodes are cut (truncated) after 4 steps."""
-
-    observation_space = gymnasium.spaces.Box(0.0, 1.0, (100,), np.float32)
-    action_space = gymnasium.spaces.Discrete(3)
+class CappedWalk(ScanWalk):
+    """ScanWalk whose 4-step episodes are cut by a step cap (truncated), or end (terminal)."""
 
     def __init__(self, terminal=False):
         self.terminal = terminal
 
-    def reset(self, seed=None, options=None):
-        super().reset(seed=seed)
-        self.steps = 0
-        return self.np_random.random(100, dtype=np.float32), {}
-
     def step(self, action):
-        self.steps += 1
-        end = self.steps == CAP
-        scan = self.np_random.random(100, dtype=np.float32)
-        return scan, float(action == 1), end and self.terminal, end and not self.terminal, {}
+        scan, reward, end, _, info = super().step(action)
+        return scan, reward, end and self.terminal, end and not self.terminal, info
 
 
 def walk(terminal=False, count=3):

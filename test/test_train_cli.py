@@ -204,3 +204,30 @@ def test_the_shipped_weights_reach_the_goal_from_the_fixed_start(world, greedy, 
     summary = _last_json(capsys.readouterr().out)
     floor = 0.9 if greedy else 0.75
     assert summary['success_rate'] >= floor, summary
+
+
+def test_the_linear_schedule_anneals_the_step_size_to_zero_over_the_step_budget(tmp_path):
+    settings = replace(TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), episodes=None,
+                       steps=240, num_envs=2, learning_rate_schedule='linear')
+    run = TrainingRun(settings, tmp_path / 'linear', resume=False, command='test')
+    rates = []
+    while not run.done():
+        run.step()
+        rates.append(run.trainer.optimizer.param_groups[0]['lr'])
+    run.finish()
+    # 4 rollouts of 2 x 30 steps; each is taken at the share of the budget left before it.
+    assert rates == pytest.approx([5e-4 * left for left in (1.0, 0.75, 0.5, 0.25)])
+
+
+def test_set_overrides_preset_keys_and_refuses_unknown_ones(tmp_path, capsys):
+    args = train.build_parser().parse_args(
+        ['--world', 'circuit', '--out', str(tmp_path), '--set', 'collision_reward=0',
+         '--set', 'a2c.normalize_advantages=false', '--set', 'model.dense_size=32'])
+    settings = train.settings_from_args(args)
+    assert settings.collision_reward == 0.0 and not settings.a2c.normalize_advantages
+    assert settings.model.dense_size == 32 and settings.a2c.bootstrap_truncation
+    for bad, reason in (('a2c.nothing=1', 'no such preset key'), ('collision_reward', 'KEY=VALUE'),
+                        ('gate.episodes=3', 'nested'), ('collision_reward=3', 'collision_reward')):
+        assert train.main(TINY + ['--out', str(tmp_path / 'bad'), '--set', bad]) == 2
+        assert reason in capsys.readouterr().err
+    assert not (tmp_path / 'bad').exists()

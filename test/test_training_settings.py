@@ -61,3 +61,13 @@ def test_imitation_needs_a_world_with_a_teacher_path():
         TrainSettings(demonstration_fraction=1.5)
     with pytest.raises(TrainError, match='a2c_phase_learning_rate'):
         TrainSettings(a2c_phase_learning_rate=0.0)
+
+
+def test_map_worlds_share_the_map_preset_of_the_default_recipe():
+    path = default_preset('map:/any/where/room.yaml')
+    assert path is not None and path.name == 'train_map.yaml'
+    settings = load_preset(path)
+    assert not settings.random_start and settings.route_start_fraction == 0.0
+    assert settings.imitation_episodes == 0
+    circuit = load_preset(default_preset('circuit'))
+    assert settings.a2c == circuit.a2c and settings.steps == circuit.steps

@@ -37,6 +37,7 @@ from macn_nav.training.settings import default_preset, load_preset, TrainError, 
 from sim_bridge.geometry import SimError
 from sim_bridge.worlds import get_world
 import torch
+import yaml
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--resume', action='store_true', help='continue the run(s) in --out')
     parser.add_argument('--config', type=Path,
                         help='YAML preset (default: params/train_<world>.yaml)')
+    parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                        help='override one preset key (YAML value; a2c.KEY / model.KEY for '
+                        'the nested ones), e.g. --set collision_reward=0 --set '
+                        'a2c.normalize_advantages=false; repeatable')
     parser.add_argument('--threads', type=int, default=1,
                         help='torch CPU threads (1: small batches run fastest single-threaded)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -60,6 +65,27 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print the runs' final figures as one JSON object, the only line on "
                         'stdout')
     return parser
+
+
+def with_overrides(settings: TrainSettings, assignments: List[str]) -> TrainSettings:
+    """Apply ``--set KEY=VALUE`` assignments (values read as YAML) to the preset's settings."""
+    data = settings.to_dict()
+    for assignment in assignments:
+        key, equals, text = assignment.partition('=')
+        if not equals or not key:
+            raise TrainError(f'--set wants KEY=VALUE, got {assignment!r}')
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise TrainError(f'--set {key}: the value is not YAML: {error}') from None
+        section, dot, name = key.partition('.')
+        if dot and section not in ('a2c', 'model'):
+            raise TrainError(f'--set {key}: only a2c. and model. keys are nested')
+        target = data[section] if dot else data
+        if (name if dot else key) not in target:
+            raise TrainError(f'--set {key}: no such preset key')
+        target[name if dot else key] = value
+    return TrainSettings.from_dict(data)
 
 
 def settings_from_args(args) -> TrainSettings:
@@ -71,6 +97,8 @@ def settings_from_args(args) -> TrainSettings:
     """
     preset = args.config if args.config is not None else default_preset(args.world)
     settings = load_preset(preset) if preset is not None else TrainSettings()
+    if args.set:
+        settings = with_overrides(settings, args.set)
     overrides = {'world': args.world, **world_options(args)}
     if args.variant is not None:
         overrides['variant'] = Variant.parse(args.variant).value

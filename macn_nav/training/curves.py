@@ -1,8 +1,8 @@
 """
 A run's ``episodes.csv`` (one row per finished episode) and its learning curves.
 
-The curves are the rolling success rate and reward against episodes, mean +- std across runs
-(seeds), like the paper's figure.
+The curves are the rolling success rate against episodes and environment steps and the rolling
+reward against episodes, mean +- std across runs (seeds), like the paper's figure.
 """
 
 import csv
@@ -32,41 +32,47 @@ def write_rows(path, rows, mode: str = 'a') -> None:
         writer.writerows(rows)
 
 
-def read_curve(path, column: str = 'rolling_success'):
-    """``(episode numbers, values of column)`` from an ``episodes.csv``."""
-    rows = read_rows(path)
-    return (np.array([int(row['episode']) for row in rows]),
-            np.array([float(row[column]) for row in rows]))
+def _band(axis, x, values, label):
+    mean, std = values.mean(axis=0), values.std(axis=0)
+    axis.plot(x, mean, label=label)
+    axis.fill_between(x, mean - std, mean + std, alpha=0.25)
 
 
 def plot_learning_curves(csv_paths, png_path, title: str, labels=None):
     """
-    Plot rolling success rate and reward against episodes, mean +- std across the runs.
+    Plot rolling success against episodes and env steps, and rolling reward, mean +- std.
 
     ``csv_paths`` may be one list per curve (``labels`` names them) or the runs of one curve.
+    Against env steps the runs are compared on a common grid up to the shortest run's steps.
     """
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot
 
     groups = csv_paths if labels is not None else [csv_paths]
-    figure, axes = pyplot.subplots(1, 2, figsize=(10, 3.6))
+    figure, axes = pyplot.subplots(1, 3, figsize=(14, 3.6))
     for index, group in enumerate(groups):
-        for axis, column, name in ((axes[0], 'rolling_success', 'success rate'),
-                                   (axes[1], 'rolling_reward', 'reward')):
-            curves = [read_curve(path, column) for path in group]
-            length = min(len(episodes) for episodes, _ in curves)
-            if length == 0:
-                continue
-            values = np.stack([curve[:length] for _, curve in curves])
-            mean, std = values.mean(axis=0), values.std(axis=0)
-            episodes = curves[0][0][:length]
-            label = labels[index] if labels is not None else f'{len(group)} run(s)'
-            axis.plot(episodes, mean, label=label)
-            axis.fill_between(episodes, mean - std, mean + std, alpha=0.25)
-            axis.set_xlabel('episode')
-            axis.set_ylabel(f'rolling {name}')
-    axes[0].set_ylim(-0.02, 1.02)
+        label = labels[index] if labels is not None else f'{len(group)} run(s)'
+        runs = [read_rows(path) for path in group]
+        length = min(len(rows) for rows in runs)
+        if length == 0:
+            continue
+        for axis, column in ((axes[0], 'rolling_success'), (axes[2], 'rolling_reward')):
+            values = np.stack([[float(row[column]) for row in rows[:length]] for rows in runs])
+            _band(axis, np.arange(1, length + 1), values, label)
+        steps = [np.array([float(row['env_steps']) for row in rows]) for rows in runs]
+        grid = np.linspace(0.0, min(run_steps[-1] for run_steps in steps), 200)
+        values = np.stack([np.interp(grid, run_steps, [float(row['rolling_success'])
+                                                       for row in rows])
+                           for run_steps, rows in zip(steps, runs)])
+        _band(axes[1], grid, values, label)
+    for axis, x_label, y_label in ((axes[0], 'episode', 'rolling success rate'),
+                                   (axes[1], 'env steps', 'rolling success rate'),
+                                   (axes[2], 'episode', 'rolling reward')):
+        axis.set_xlabel(x_label)
+        axis.set_ylabel(y_label)
+    for axis in axes[:2]:
+        axis.set_ylim(-0.02, 1.02)
     axes[0].legend(loc='upper left', fontsize='small')
     figure.suptitle(title)
     figure.tight_layout()

@@ -139,6 +139,19 @@ class TrainingRun:
             for group in self.trainer.optimizer.param_groups:
                 group['lr'] = self.settings.a2c_phase_learning_rate
 
+    def _anneal_learning_rate(self):
+        """With the ``linear`` schedule, scale the phase's rate by the budget still left."""
+        settings = self.settings
+        if settings.learning_rate_schedule != 'linear':
+            return
+        base = settings.a2c.learning_rate
+        if not self.imitating and settings.a2c_phase_learning_rate is not None:
+            base = settings.a2c_phase_learning_rate
+        spent = (self.progress.episodes / settings.episodes if settings.episodes is not None
+                 else self.progress.env_steps / settings.steps)
+        for group in self.trainer.optimizer.param_groups:
+            group['lr'] = base * max(1.0 - spent, 0.0)
+
     @property
     def imitating(self) -> bool:
         """Whether the run is still in its imitation episodes."""
@@ -230,6 +243,7 @@ class TrainingRun:
             self.trainer.expert = None
             self.env.demonstration_fraction = 0.0
             self._enter_a2c_phase()
+        self._anneal_learning_rate()
         result = self.trainer.step()
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
         self.progress.updates += 1

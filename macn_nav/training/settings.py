@@ -20,6 +20,9 @@ import yaml
 INITIALISATIONS = ('default', 'orthogonal')
 """Values of :attr:`TrainSettings.initialisation`."""
 
+SCHEDULES = ('constant', 'linear')
+"""Values of :attr:`TrainSettings.learning_rate_schedule`."""
+
 RENAMED_KEYS = {'fine_tune_learning_rate': 'a2c_phase_learning_rate'}
 """Old preset keys and their new names; an old key still works, with a deprecation warning."""
 
@@ -97,6 +100,11 @@ class TrainSettings:
     the actor's output layer at gain 0.01 and the critic's at 1 (SB3 / PPO practice; not in the
     paper), so the first policy is near uniform and the heads start on the features' scale."""
 
+    learning_rate_schedule: str = 'constant'
+    """``constant`` (the paper) or ``linear``: the Adam step size falls linearly from the phase's
+    rate to 0 at the end of the budget (episodes or steps; not in the paper), so that a policy
+    that has converged is no longer pushed around by the noise of single rollouts."""
+
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -131,6 +139,9 @@ class TrainSettings:
         if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
                                  or not 0.0 < rate < math.inf):
             raise TrainError(f'a2c_phase_learning_rate must be a number > 0, got {rate!r}')
+        if self.learning_rate_schedule not in SCHEDULES:
+            raise TrainError(f'learning_rate_schedule must be one of {list(SCHEDULES)}, got '
+                             f'{self.learning_rate_schedule!r}')
         if self.initialisation not in INITIALISATIONS:
             raise TrainError(f'initialisation must be one of {list(INITIALISATIONS)}, got '
                              f'{self.initialisation!r}')
@@ -190,6 +201,11 @@ def load_preset(path) -> TrainSettings:
 
 
 def default_preset(world: str) -> Optional[Path]:
-    """``params/train_<world>.yaml`` from the source tree or the installed share directory."""
-    candidates = (folder / f'train_{world}.yaml' for folder in params_dirs())
+    """
+    ``params/train_<world>.yaml`` from the source tree or the installed share directory.
+
+    Every ``map:`` world shares ``params/train_map.yaml``.
+    """
+    name = 'map' if str(world).startswith('map:') else world
+    candidates = (folder / f'train_{name}.yaml' for folder in params_dirs())
     return next((path for path in candidates if path.is_file()), None)
