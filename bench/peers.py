@@ -1,11 +1,15 @@
 """
 The standard peers on the same env as ``macn_train``: SB3 A2C / PPO, sb3-contrib RecurrentPPO.
 
-Each peer trains on ``--num-envs`` :class:`~sim_bridge.env.ScarabNavEnv` robots (random starts,
-nominal simulator, rewards times ``--reward-scale`` like our presets) for ``--steps``
-environment steps per seed, then is scored from the world's fixed start (``--eval-episodes``,
-sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar`` preset on the same
-step budget in the same run, so the throughputs compare on one machine state. Written to
+Each peer trains on ``--num-envs`` :class:`~sim_bridge.env.ScarabNavEnv` robots (nominal
+simulator) for ``--steps`` environment steps per seed, on the env settings of the world's
+``macn_train`` preset unless a flag says otherwise: its start distribution (random starts from
+the start region, ``--route-start-fraction`` of them on the route, or ``--fixed-start``), its
+``--collision-reward`` and its ``--reward-scale``; route-start episodes are left out of the
+rolling success as in ``macn_train``. Then each is scored from the world's fixed start
+(``--eval-episodes``, sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar``
+preset on the same step budget in the same run, so the throughputs compare on one machine
+state. Written to
 ``--out``: ``peers.md`` (episodes to a 90 % rolling success rate, final rolling success,
 evaluation success rates, env steps/s), ``curves_<world>.png`` and one ``episodes.csv`` per
 run; the last stdout line is one JSON object with every run.
@@ -180,8 +184,11 @@ def run_macn(world, seed, args) -> dict:
 
 def table(cells, args) -> str:
     """Markdown comparison, one row per peer (mean ± std across seeds)."""
+    starts = 'fixed start' if args.fixed_start else (
+        f'random starts, {args.route_start_fraction:g} of them on the route')
     lines = [f'{args.world}: {args.steps} env steps per run, {args.num_envs} envs, seeds '
-             f'{args.seeds}, rewards x {args.reward_scale}; evaluation: {args.eval_episodes} '
+             f'{args.seeds}, rewards x {args.reward_scale}, collision reward '
+             f'{args.collision_reward:g}, {starts}; evaluation: {args.eval_episodes} '
              'episodes from the fixed start.', '',
              '| peer | final rolling success | eval success sampled | eval success greedy | '
              'episodes to 90 % (runs reaching it) | episodes in budget | env steps/s |',

@@ -1,0 +1,105 @@
+"""
+Summarise finished training runs (``macn_train`` or ``bench/peers.py``) into one table.
+
+Each ``LABEL=DIR[,DIR...]`` group is one row (its runs are the seeds): episodes and env steps to
+the first 90 % rolling success (100-episode window), the lowest rolling success after that,
+the final rolling success, and with ``--eval-episodes N`` the success of each run's
+``last.safetensors`` from the world's fixed start, sampled and greedy (``macn_eval``'s
+evaluation, seed 0). Mean ± std across the runs. Written: the Markdown table on stdout, the
+learning curves (bands across seeds, against episodes and env steps) to ``--curves``, and as
+the last line one JSON object with every run.
+
+Example: ``python bench/summarize_runs.py --world circuit --eval-episodes 100 --curves c.png
+recipe=runs/c/seed_0,runs/c/seed_1 ppo=runs/peers/circuit/ppo/seed_0``.
+"""
+
+import argparse
+import json
+from pathlib import Path
+import sys
+
+# bench/ sibling module (the bench scripts run as files, so bench/ is on the path)
+from ablation import mean_std  # noqa: I100
+from macn_nav.checkpoint import load_checkpoint
+from macn_nav.training.curves import plot_learning_curves, read_rows
+from macn_nav.training.evaluation import evaluate
+
+THRESHOLD, WINDOW = 0.9, 100
+
+
+def first_reaching(rows):
+    """Index of the first row whose rolling success over a full window is >= 90 %, or None."""
+    for index in range(WINDOW - 1, len(rows)):
+        if float(rows[index]['rolling_success']) >= THRESHOLD:
+            return index
+    return None
+
+
+def summarise_run(directory: Path, world: str, eval_episodes: int) -> dict:
+    """Figures of one run directory (its ``episodes.csv``, and its weights when evaluated)."""
+    rows = read_rows(directory / 'episodes.csv')
+    first = first_reaching(rows)
+    rolling = [float(row['rolling_success']) for row in rows]
+    run = {'directory': str(directory), 'episodes': len(rows),
+           'env_steps': int(rows[-1]['env_steps']) if rows else 0,
+           'episodes_to_90': int(rows[first]['episode']) if first is not None else None,
+           'steps_to_90': int(rows[first]['env_steps']) if first is not None else None,
+           'lowest_after_90': min(rolling[first:]) if first is not None else None,
+           'final_rolling_success': rolling[-1] if rows else 0.0}
+    weights = directory / 'last.safetensors'
+    if eval_episodes and weights.exists():
+        policy, _ = load_checkpoint(weights)
+        for mode, greedy in (('sampled', False), ('greedy', True)):
+            run[f'eval_{mode}'] = evaluate(policy, world, eval_episodes, seed=0,
+                                           greedy=greedy)['success_rate']
+    return run
+
+
+def row(label: str, runs: list) -> str:
+    """One Markdown row: the group's figures, mean ± std across its runs."""
+    reached = [run for run in runs if run['episodes_to_90'] is not None]
+
+    def cell(key, digits=0, among=runs):
+        return mean_std([run.get(key) for run in among], digits)
+    return '| ' + ' | '.join([
+        label, str(len(runs)), f'{cell("episodes_to_90", among=reached)} '
+        f'({len(reached)}/{len(runs)})', cell('steps_to_90', among=reached),
+        cell('lowest_after_90', 2, reached), cell('final_rolling_success', 2),
+        cell('eval_sampled', 2), cell('eval_greedy', 2)]) + ' |'
+
+
+def main(argv=None) -> int:
+    """Summarise the groups; print the table and the JSON line."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('groups', nargs='+', metavar='LABEL=DIR[,DIR...]')
+    parser.add_argument('--world', default='circuit')
+    parser.add_argument('--eval-episodes', type=int, default=0)
+    parser.add_argument('--curves', type=Path, help='PNG of the learning curves')
+    args = parser.parse_args(argv)
+    groups = {}
+    for group in args.groups:
+        label, equals, paths = group.partition('=')
+        if not equals or not paths:
+            print(f'summarize_runs: a group is LABEL=DIR[,DIR...], got {group!r}',
+                  file=sys.stderr)
+            return 2
+        groups[label] = [Path(path) for path in paths.split(',')]
+    summary = {label: [summarise_run(path, args.world, args.eval_episodes) for path in paths]
+               for label, paths in groups.items()}
+    print('| run | seeds | episodes to 90 % (runs reaching it) | env steps to 90 % | '
+          'lowest rolling after 90 % | final rolling | eval sampled | eval greedy |')
+    print('|---|---:|---:|---:|---:|---:|---:|---:|')
+    for label, runs in summary.items():
+        print(row(label, runs))
+    if args.curves is not None:
+        plot_learning_curves([[path / 'episodes.csv' for path in paths]
+                              for paths in groups.values()], args.curves,
+                             f'{args.world}: rolling success, mean ± std across seeds',
+                             labels=list(groups))
+    print(json.dumps({'world': args.world, 'eval_episodes': args.eval_episodes,
+                      'groups': summary}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
