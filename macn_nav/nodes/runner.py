@@ -2,7 +2,8 @@
 The Jazzy ``main()`` shape shared by every node: init, spin, stop on signals, clean up.
 
 rclpy's own signal handlers shut the context down before we can speak, so the nodes install
-their own for SIGINT and SIGTERM: spinning stops, the node's ``on_exit()`` (or ``on_shutdown()``;
+their own for SIGINT and SIGTERM, which only set a flag (:func:`flagging_signals`): spinning
+stops at the next look at it (within 0.1 s), the node's ``on_exit()`` (or ``on_shutdown()``;
 the policy's final zero command) runs while publishers still work, then the node is destroyed.
 A lifecycle node names its hook ``on_exit``: ``on_shutdown`` is its shutdown transition.
 
@@ -18,7 +19,7 @@ import sys
 
 from macn_nav.params_files import params_dirs
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 import yaml
@@ -37,10 +38,56 @@ def _raise_stop(signum, frame):
     raise StopRequested(signal.Signals(signum).name)
 
 
+class StopSignal:
+    """Which stop signal arrived: ``name`` is None until SIGINT or SIGTERM sets it."""
+
+    def __init__(self):
+        self.name = None
+
+    def record(self, signum, frame):
+        """Signal handler: record the signal, raise nothing."""
+        self.name = signal.Signals(signum).name
+
+
+@contextmanager
+def flagging_signals():
+    """
+    Within the block SIGINT and SIGTERM set the yielded :class:`StopSignal`; after it ignored.
+
+    The handler only records the signal. One that raises (:func:`stopping_on_signals`) can
+    land while rclpy's C++ code calls back into Python to build a taken message, where pybind11
+    turns the exception into ``RuntimeError: Unable to convert call argument`` and the node
+    dies with a traceback instead of stopping (seen once under two CPU hogs). Spin with
+    :func:`spin_until_stopped`, which looks at the flag between waits.
+    """
+    stop = StopSignal()
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, stop.record)
+    try:
+        yield stop
+    finally:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def spin_until_stopped(node, stop: StopSignal, period: float = 0.1) -> None:
+    """Spin ``node`` until ``stop`` is set (looked at every ``period`` s) or its context ends."""
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while stop.name is None and rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=period)
+    finally:
+        executor.remove_node(node)
+
+
 @contextmanager
 def stopping_on_signals():
     """
     Within the block SIGINT and SIGTERM raise :class:`StopRequested`; after it they are ignored.
+
+    Only for a loop that cannot look at a flag (``macn_bag replay``'s waits); it has the race
+    that :func:`flagging_signals` describes.
 
     Pair it with ``rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)``: rclpy's
     own handlers shut the context down under a spinning executor, which then fails with an
@@ -116,10 +163,10 @@ def spin_node(node_factory, args=None, name=None, section=None) -> int:
     node = None
     code = 0
     try:
-        with stopping_on_signals():
+        with flagging_signals() as stop:
             node = node_factory()
-            rclpy.spin(node)
-    except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
+            spin_until_stopped(node, stop)
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as error:  # noqa: B902 - any start-up failure is reported, not traced
         if node is None:
