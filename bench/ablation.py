@@ -39,12 +39,18 @@ PAPER_TABLE_I = {  # average reward over 500 episodes after 4,000 training episo
 }
 
 
+def first_reaching(rows, threshold: float = 0.9, window: int = 100):
+    """Index of the first row whose full-window rolling success reaches ``threshold``, or None."""
+    for index in range(window - 1, len(rows)):
+        if float(rows[index]['rolling_success']) >= threshold:
+            return index
+    return None
+
+
 def episodes_to(rows, threshold: float = 0.9, window: int = 100):
     """First episode whose rolling success (over a full window) reaches ``threshold``, or None."""
-    for row in rows[window - 1:]:
-        if float(row['rolling_success']) >= threshold:
-            return int(row['episode'])
-    return None
+    index = first_reaching(rows, threshold, window)
+    return int(rows[index]['episode']) if index is not None else None
 
 
 def train_and_score(world, overrides: dict, directory: Path, command: str, eval_episodes: int,

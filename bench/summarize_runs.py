@@ -19,20 +19,10 @@ from pathlib import Path
 import sys
 
 # bench/ sibling module (the bench scripts run as files, so bench/ is on the path)
-from ablation import mean_std  # noqa: I100
+from ablation import first_reaching, mean_std  # noqa: I100
 from macn_nav.checkpoint import load_checkpoint
 from macn_nav.training.curves import plot_learning_curves, read_rows
 from macn_nav.training.evaluation import evaluate
-
-THRESHOLD, WINDOW = 0.9, 100
-
-
-def first_reaching(rows):
-    """Index of the first row whose rolling success over a full window is >= 90 %, or None."""
-    for index in range(WINDOW - 1, len(rows)):
-        if float(rows[index]['rolling_success']) >= THRESHOLD:
-            return index
-    return None
 
 
 def summarise_run(directory: Path, world: str, eval_episodes: int) -> dict:

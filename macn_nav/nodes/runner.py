@@ -38,6 +38,18 @@ def _raise_stop(signum, frame):
     raise StopRequested(signal.Signals(signum).name)
 
 
+@contextmanager
+def _stop_signals_handled_by(handler):
+    """Within the block ``handler`` takes SIGINT and SIGTERM; after it they are ignored."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
+
 class StopSignal:
     """Which stop signal arrived: ``name`` is None until SIGINT or SIGTERM sets it."""
 
@@ -61,13 +73,8 @@ def flagging_signals():
     :func:`spin_until_stopped`, which looks at the flag between waits.
     """
     stop = StopSignal()
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, stop.record)
-    try:
+    with _stop_signals_handled_by(stop.record):
         yield stop
-    finally:
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, signal.SIG_IGN)
 
 
 def spin_until_stopped(node, stop: StopSignal, period: float = 0.1) -> None:
@@ -94,13 +101,8 @@ def stopping_on_signals():
     ``RCLError`` instead of stopping. Ignoring the signals afterwards lets the clean-up that
     follows (a final zero Twist, closing a bag) run whole; SIGKILL still ends the process.
     """
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, _raise_stop)
-    try:
+    with _stop_signals_handled_by(_raise_stop):
         yield
-    finally:
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, signal.SIG_IGN)
 
 
 def params_file(name: str):

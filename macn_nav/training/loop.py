@@ -126,31 +126,29 @@ class TrainingRun:
         self.trainer = Trainer(self.env, policy, settings.a2c, seed=session_seed,
                                optimizer=optimizer, expert=self._expert(),
                                demonstrating=lambda: self.env.demonstrating)
-        if not self.imitating:
-            self._enter_a2c_phase()
+        self._set_learning_rate()
         self.progress.sessions += 1
         self.recent = []
         self._read_history()
         self._writer = None
 
-    def _enter_a2c_phase(self):
-        """Switch the optimizer to ``a2c_phase_learning_rate`` (after the imitation episodes)."""
-        if self.settings.a2c_phase_learning_rate is not None:
-            for group in self.trainer.optimizer.param_groups:
-                group['lr'] = self.settings.a2c_phase_learning_rate
+    def _set_learning_rate(self):
+        """
+        Give the optimizer the learning rate of the current phase and budget.
 
-    def _anneal_learning_rate(self):
-        """With the ``linear`` schedule, scale the phase's rate by the budget still left."""
+        ``a2c.learning_rate`` while imitating, then ``a2c_phase_learning_rate`` when set; with
+        the ``linear`` schedule scaled by the share of the budget still left.
+        """
         settings = self.settings
-        if settings.learning_rate_schedule != 'linear':
-            return
-        base = settings.a2c.learning_rate
+        rate = settings.a2c.learning_rate
         if not self.imitating and settings.a2c_phase_learning_rate is not None:
-            base = settings.a2c_phase_learning_rate
-        spent = (self.progress.episodes / settings.episodes if settings.episodes is not None
-                 else self.progress.env_steps / settings.steps)
+            rate = settings.a2c_phase_learning_rate
+        if settings.learning_rate_schedule == 'linear':
+            spent = (self.progress.episodes / settings.episodes if settings.episodes is not None
+                     else self.progress.env_steps / settings.steps)
+            rate *= max(1.0 - spent, 0.0)
         for group in self.trainer.optimizer.param_groups:
-            group['lr'] = base * max(1.0 - spent, 0.0)
+            group['lr'] = rate
 
     @property
     def imitating(self) -> bool:
@@ -242,8 +240,7 @@ class TrainingRun:
         if self.trainer.expert is not None and not self.imitating:
             self.trainer.expert = None
             self.env.demonstration_fraction = 0.0
-            self._enter_a2c_phase()
-        self._anneal_learning_rate()
+        self._set_learning_rate()
         result = self.trainer.step()
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
         self.progress.updates += 1
