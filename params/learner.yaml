@@ -25,6 +25,9 @@ learner_node:
     reward_scale: 0.01          # rewards x this in the update, as in the weights' training, [1e-6, 1e3]
     learning_rate: 0.0001       # Adam (paper: 1e-4), [1e-7, 1]
     max_grad_norm: 0.5          # global gradient-norm clip, [1e-3, 100]
+    trace_decay: 1.0            # lambda of the lambda-returns; 1 = n-step returns (paper), [0, 1]
+    epochs: 1                   # passes over each rollout; > 1 reuses it, clipped (not in the paper), [1, 100]
+    clip_range: 0.2             # epsilon of the clipped ratio when reused (PPO's 0.2), [1e-3, 10]
     normalize_advantages: false           # standardise A_t per rollout (not in the paper)
     state_prediction_per_feature: false   # L_SP as a mean over features (not in the paper)
     reward_prediction_scaled: false       # RP predicts the scaled reward (not in the paper)

@@ -52,7 +52,8 @@ A2C_RANGES = {
     'entropy_coefficient': (0.0, 100.0), 'state_prediction_weight': (0.0, 100.0),
     'reward_prediction_weight': (0.0, 100.0), 'action_prediction_weight': (0.0, 100.0),
     'state_prediction_bound': (0.0, 1e6), 'reward_prediction_bound': (0.0, 1e6),
-    'reward_scale': (1e-6, 1e3), 'learning_rate': (1e-7, 1.0), 'max_grad_norm': (1e-3, 100.0)}
+    'reward_scale': (1e-6, 1e3), 'learning_rate': (1e-7, 1.0), 'max_grad_norm': (1e-3, 100.0),
+    'trace_decay': (0.0, 1.0), 'epochs': (1, 100), 'clip_range': (1e-3, 10.0)}
 """Ranges of the A2C parameters (``A2CConfig`` itself refuses only what no update can use)."""
 
 
@@ -65,9 +66,10 @@ class LearnerConfig:
         # No ``a2c.`` prefix: learner_node's names from the start, and rclpy silently ignores
         # overrides of undeclared names, so a rename would drop old settings unnoticed. No
         # imitation weight: the robot's rollouts have no expert labels for it to act on; no
-        # truncation bootstrap: a robot episode ends by goal, collision or abort, never a cap.
+        # truncation bootstrap: a robot episode ends by goal, collision or abort, never a cap;
+        # no minibatches: they split environments, and a robot is one.
         metadata={'prefix': '', 'ranges': A2C_RANGES,
-                  'fixed': ('imitation_weight', 'bootstrap_truncation')})
+                  'fixed': ('imitation_weight', 'bootstrap_truncation', 'minibatches')})
     """
     The update's hyper-parameters (``T`` = 30-step returns, gamma, alpha, beta, lambdas).
 

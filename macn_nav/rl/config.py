@@ -92,14 +92,40 @@ class A2CConfig:
     ``L_RP`` ~ 125,000 and drives the shared encoder, and ``r_RP`` is then 1.5 everywhere.
     """
 
+    trace_decay: float = 1.0
+    """
+    ``lambda`` of the lambda-returns (GAE) used as ``V_t^targ`` (not in the paper, whose
+    targets are the plain 30-step returns, ``lambda = 1``); SB3's PPO uses 0.95. Must be in
+    [0, 1]; see :func:`macn_nav.rl.rollout.n_step_returns`.
+    """
+
+    epochs: int = 1
+    """
+    Passes over each rollout (not in the paper: 1, one A2C step per rollout). Above 1 the
+    rollout is reused with PPO's clipped surrogate (:func:`macn_nav.rl.update.a2c_update`): more
+    gradient steps per collected sample, which is what a robot's expensive samples need.
+    """
+
+    minibatches: int = 1
+    """
+    Groups of whole env sequences per pass, one gradient step each (not in the paper: 1); must
+    divide the number of environments. Above 1 the rollout is reused as with ``epochs``.
+    """
+
+    clip_range: float = 0.2
+    """
+    ``epsilon`` of the clipped probability ratio ``clip(pi / pi_old, 1 - eps, 1 + eps)`` when a
+    rollout is reused (PPO's 0.2); unused with one step per rollout. Must be > 0.
+    """
+
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (not given in the paper; the usual A2C value)."""
 
     def __post_init__(self):
-        if (isinstance(self.rollout_steps, bool) or not isinstance(self.rollout_steps, int)
-                or self.rollout_steps < 1):
-            raise RLError(f'A2CConfig.rollout_steps must be a positive integer, got '
-                          f'{self.rollout_steps!r}')
+        for name in ('rollout_steps', 'epochs', 'minibatches'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise RLError(f'A2CConfig.{name} must be a positive integer, got {value!r}')
         for field in fields(self):
             value = getattr(self, field.name)
             if field.type is bool and not isinstance(value, bool):
@@ -108,10 +134,12 @@ class A2CConfig:
             if field.type is float and not (number and math.isfinite(value) and value >= 0.0):
                 raise RLError(f'A2CConfig.{field.name} must be a finite number >= 0, '
                               f'got {value!r}')
+        if self.trace_decay > 1.0:
+            raise RLError(f'A2CConfig.trace_decay must be in [0, 1], got {self.trace_decay!r}')
         if not 0.0 < self.discount <= 1.0:
             raise RLError(f'A2CConfig.discount must be in (0, 1], got {self.discount!r}')
-        if self.learning_rate == 0.0 or self.max_grad_norm == 0.0:
-            raise RLError('A2CConfig.learning_rate and max_grad_norm must be > 0')
+        if self.learning_rate == 0.0 or self.max_grad_norm == 0.0 or self.clip_range == 0.0:
+            raise RLError('A2CConfig.learning_rate, max_grad_norm and clip_range must be > 0')
 
     def to_dict(self) -> dict:
         """Plain-JSON form, for checkpoint provenance."""

@@ -11,7 +11,7 @@ the rollout start is kept so that an update recomputes exactly what the policy s
 
 from typing import NamedTuple, Optional
 
-from macn_nav.model.policy import detach_state, RecurrentState
+from macn_nav.model.policy import detach_state, map_state, RecurrentState
 from macn_nav.rl.config import RLError
 import numpy as np
 import torch
@@ -65,10 +65,21 @@ class Rollout(NamedTuple):
         """Say, as bool ``(T, B)``, whether transition ``t`` ended its episode."""
         return self.episode_starts[1:]
 
+    def envs(self, index: torch.Tensor) -> 'Rollout':
+        """Select the environments ``index`` (int64 ``(B',)``) of the rollout, state included."""
+        def pick(tensor):
+            return None if tensor is None else tensor[:, index]
+        return Rollout(pick(self.scans), pick(self.episode_starts), pick(self.actions),
+                       pick(self.rewards), pick(self.next_scans), pick(self.next_valid),
+                       map_state(lambda tensor: tensor[index], self.initial_state),
+                       pick(self.expert_actions), pick(self.truncation_values))
+
 
 def n_step_returns(rewards: torch.Tensor, dones: torch.Tensor, bootstrap: torch.Tensor,
                    discount: float,
-                   truncation_values: Optional[torch.Tensor] = None) -> torch.Tensor:
+                   truncation_values: Optional[torch.Tensor] = None,
+                   values: Optional[torch.Tensor] = None,
+                   trace_decay: float = 1.0) -> torch.Tensor:
     """
     Discounted returns within the rollout window, bootstrapped from ``V(s_T)``.
 
@@ -78,16 +89,30 @@ def n_step_returns(rewards: torch.Tensor, dones: torch.Tensor, bootstrap: torch.
     0 unless transition ``t`` was cut by the step cap) puts back the value of the state the
     cut left, so a time limit is not mistaken for a terminal state.
 
+    With ``trace_decay`` ``lambda < 1`` (not in the paper; SB3's PPO default 0.95) these are
+    the lambda-returns of GAE (Schulman et al. 2016, eq. (16) plus ``V(s_t)``):
+    ``G_t = r_t + gamma (1 - done_t) ((1 - lambda) V(s_{t+1}) + lambda G_{t+1}) + gamma V_cut,t``,
+    which shortens the effective horizon and with it the variance of the target; ``lambda = 1``
+    is the n-step return above exactly.
+
     :param rewards: ``(T, B)``; :param dones: bool ``(T, B)``; :param bootstrap: ``(B,)``;
-        :param truncation_values: ``(T, B)`` or None.
+        :param truncation_values: ``(T, B)`` or None; :param values: ``V(s_0 .. s_{T-1})``
+        ``(T, B)``, needed when ``trace_decay < 1``; :param trace_decay: ``lambda`` in [0, 1].
     :returns: ``(T, B)``, without gradient.
     """
     continues = (~dones).to(rewards.dtype)
     if truncation_values is not None:
         rewards = rewards + discount * truncation_values.detach().to(rewards.dtype)
+    if not 0.0 <= trace_decay <= 1.0:
+        raise RLError(f'trace_decay must be in [0, 1], got {trace_decay!r}')
+    if trace_decay < 1.0 and values is None:
+        raise RLError('lambda-returns (trace_decay < 1) need the values V(s_t)')
     returns = torch.empty_like(rewards)
     following = bootstrap.detach()
     for step in range(rewards.shape[0] - 1, -1, -1):
+        if trace_decay < 1.0:
+            next_value = bootstrap if step == rewards.shape[0] - 1 else values[step + 1]
+            following = trace_decay * following + (1.0 - trace_decay) * next_value.detach()
         following = rewards[step] + discount * continues[step] * following
         returns[step] = following
     return returns.detach()

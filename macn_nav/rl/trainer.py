@@ -159,7 +159,7 @@ class Trainer:
     def step(self) -> TrainStep:
         """Collect one rollout and update on it."""
         rollout, episodes = self.collect()
-        stats = a2c_update(self.policy, self.optimizer, rollout, self.config)
+        stats = a2c_update(self.policy, self.optimizer, rollout, self.config, self.generator)
         self.updates += 1
         return TrainStep(stats, episodes, self.env_steps)
 

@@ -11,7 +11,8 @@ For a rollout of ``T x B`` transitions the update
    ``r_SP``); with ``state_prediction_per_feature`` ``L_SP`` is the mean over the features
    instead of the sum, and with ``reward_prediction_scaled`` RP predicts
    ``reward_scale * r_t`` (both not in the paper, see :class:`A2CConfig`);
-3. computes the n-step returns ``V_t^targ`` of the trained reward times ``reward_scale``,
+3. computes the n-step returns ``V_t^targ`` of the trained reward times ``reward_scale``
+   (lambda-returns with ``trace_decay < 1``),
    bootstrapped from ``V(s_T)`` (and, with ``bootstrap_truncation``, from
    ``gamma V(s_final)`` where the step cap cut an episode) and the advantage
    ``A_t = V_t^targ - V(s_t)`` (no gradient through the target), standardised over the
@@ -27,11 +28,18 @@ For a rollout of ``T x B`` transitions the update
 5. clips the global gradient norm and takes one Adam step, unless the loss or any gradient is
    non-finite: then nothing is applied (weights and optimizer state stay as they were) and
    :class:`UpdateStats` says why.
+
+With ``epochs`` or ``minibatches`` above 1 (not in the paper) steps 1–3 run once without
+gradient and the rollout is then reused: ``epochs`` passes, each over ``minibatches`` groups of
+whole env sequences, each group one step 4–5 with the policy term replaced by PPO's clipped
+surrogate against the collecting policy (Schulman et al. 2017), so that more than one step can
+be taken per collected sample without leaving its neighbourhood.
 """
 
+import copy
 from dataclasses import dataclass
 import math
-from typing import Optional
+from typing import NamedTuple, Optional
 
 from macn_nav.model.auxiliary import bounded_pseudo_reward
 from macn_nav.model.policy import MACNPolicy
@@ -121,80 +129,211 @@ def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (values * mask).sum() / mask.sum().clamp(min=1.0)
 
 
-def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Rollout,
-               config: A2CConfig) -> UpdateStats:
-    """One guarded gradient step on ``rollout`` (see the module docstring)."""
-    _check_rollout(policy, rollout)
-    steps, envs = rollout.actions.shape
-    policy.train()
-    optimizer.zero_grad(set_to_none=True)
-    unroll = policy.unroll(rollout.scans, rollout.initial_state, rollout.episode_starts)
-    logits, values = unroll.logits[:-1], unroll.values[:-1]
-    actions = rollout.actions
-    rewards = rollout.rewards
-    auxiliary = {}
-    auxiliary_loss = torch.zeros(())
-    if policy.auxiliary is not None:
-        valid = rollout.next_valid.flatten().to(torch.float32)
-        next_features = policy.encode(rollout.next_scans.flatten(0, 1))
-        predicted_rewards = rewards.flatten() * (config.reward_scale
-                                                 if config.reward_prediction_scaled else 1.0)
-        losses = policy.auxiliary(unroll.features[:-1].flatten(0, 1), actions.flatten(),
-                                  next_features, predicted_rewards)
-        if config.state_prediction_per_feature:
-            losses = losses._replace(
-                state_prediction=losses.state_prediction / next_features.shape[1])
-        state_reward = bounded_pseudo_reward(losses.state_prediction,
-                                             config.state_prediction_bound) * valid
-        reward_reward = bounded_pseudo_reward(losses.reward_prediction,
-                                              config.reward_prediction_bound) * valid
-        rewards = rewards + (state_reward + reward_reward).view(steps, envs)
-        state_loss = _masked_mean(losses.state_prediction, valid)
-        reward_loss = _masked_mean(losses.reward_prediction, valid)
-        action_loss = _masked_mean(losses.action_prediction, valid)
-        auxiliary_loss = (config.state_prediction_weight * state_loss
-                          + config.reward_prediction_weight * reward_loss
-                          + config.action_prediction_weight * action_loss)
-        auxiliary = {
-            'state_prediction_loss': _number(state_loss),
-            'reward_prediction_loss': _number(reward_loss),
-            'action_prediction_loss': _number(action_loss),
-            'mean_state_pseudo_reward': _number(state_reward.mean()),
-            'mean_reward_pseudo_reward': _number(reward_reward.mean()),
-        }
+class _Targets(NamedTuple):
+    """What one rollout's update trains towards, computed once, without gradient."""
 
-    returns = n_step_returns(rewards * config.reward_scale, rollout.dones, unroll.values[-1],
-                             config.discount, rollout.truncation_values)
-    advantages = returns - values.detach()
+    rewards: torch.Tensor
+    """Trained rewards ``r_t + r_SP + r_RP``, ``(T, B)`` (unscaled)."""
+
+    returns: torch.Tensor
+    """``V_t^targ`` ``(T, B)``, in the critic's (scaled) units."""
+
+    advantages: torch.Tensor
+    """``A_t`` ``(T, B)``, standardised with ``normalize_advantages``."""
+
+
+def _auxiliary_terms(policy: MACNPolicy, rollout: Rollout, features: torch.Tensor,
+                     config: A2CConfig):
+    """
+    ``(pseudo-rewards (T, B), lambda-weighted auxiliary loss, their figures)`` (step 2).
+
+    All zero and empty for variants without AR heads; the pseudo-rewards carry no gradient.
+    """
+    steps, envs = rollout.actions.shape
+    if policy.auxiliary is None:
+        return torch.zeros(steps, envs), torch.zeros(()), {}
+    valid = rollout.next_valid.flatten().to(torch.float32)
+    next_features = policy.encode(rollout.next_scans.flatten(0, 1))
+    predicted_rewards = rollout.rewards.flatten() * (config.reward_scale
+                                                     if config.reward_prediction_scaled else 1.0)
+    losses = policy.auxiliary(features.flatten(0, 1), rollout.actions.flatten(),
+                              next_features, predicted_rewards)
+    if config.state_prediction_per_feature:
+        losses = losses._replace(
+            state_prediction=losses.state_prediction / next_features.shape[1])
+    state_reward = bounded_pseudo_reward(losses.state_prediction,
+                                         config.state_prediction_bound) * valid
+    reward_reward = bounded_pseudo_reward(losses.reward_prediction,
+                                          config.reward_prediction_bound) * valid
+    state_loss = _masked_mean(losses.state_prediction, valid)
+    reward_loss = _masked_mean(losses.reward_prediction, valid)
+    action_loss = _masked_mean(losses.action_prediction, valid)
+    weighted = (config.state_prediction_weight * state_loss
+                + config.reward_prediction_weight * reward_loss
+                + config.action_prediction_weight * action_loss)
+    figures = {
+        'state_prediction_loss': _number(state_loss),
+        'reward_prediction_loss': _number(reward_loss),
+        'action_prediction_loss': _number(action_loss),
+        'mean_state_pseudo_reward': _number(state_reward.mean()),
+        'mean_reward_pseudo_reward': _number(reward_reward.mean()),
+    }
+    return (state_reward + reward_reward).view(steps, envs), weighted, figures
+
+
+def _targets(rollout: Rollout, pseudo_rewards: torch.Tensor, values: torch.Tensor,
+             bootstrap: torch.Tensor, config: A2CConfig) -> _Targets:
+    """Step 3: returns and advantages of the trained reward, from the critic's ``values``."""
+    rewards = rollout.rewards + pseudo_rewards
+    values = values.detach()
+    returns = n_step_returns(rewards * config.reward_scale, rollout.dones, bootstrap,
+                             config.discount, rollout.truncation_values, values,
+                             config.trace_decay)
+    advantages = returns - values
     if config.normalize_advantages and advantages.numel() > 1:
         advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    return _Targets(rewards, returns, advantages)
+
+
+def _actor_critic_terms(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor,
+                        targets: _Targets, config: A2CConfig,
+                        behaviour: Optional[torch.Tensor] = None):
+    """
+    ``(policy loss, value loss, entropy)`` of ``L_AC`` (step 4).
+
+    With ``behaviour`` (``log pi_old(a_t | s_t)`` ``(T, B)``, the policy that collected the
+    rollout) the policy loss is PPO's clipped surrogate
+    ``-E[min(rho_t A_t, clip(rho_t, 1 - eps, 1 + eps) A_t)]``, ``rho_t = pi / pi_old``
+    (Schulman et al. 2017, eq. (7)), which equals A2C's gradient at ``rho_t = 1``.
+    """
     log_probabilities = functional.log_softmax(logits, dim=-1)
     chosen = log_probabilities.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
     entropy = -(log_probabilities.exp() * log_probabilities).sum(dim=-1).mean()
-    policy_loss = -(chosen * advantages).mean()
-    value_loss = (values - returns).pow(2).mean()
-    total_loss = (policy_loss + config.value_coefficient * value_loss
-                  - config.entropy_coefficient * entropy + auxiliary_loss)
-    if rollout.expert_actions is not None and config.imitation_weight > 0.0:
-        imitation_loss = functional.cross_entropy(logits.flatten(0, 1),
-                                                  rollout.expert_actions.flatten())
-        total_loss = total_loss + config.imitation_weight * imitation_loss
-        auxiliary['imitation_loss'] = _number(imitation_loss)
-        auxiliary['expert_agreement'] = _number(
-            (logits.argmax(dim=-1) == rollout.expert_actions).float().mean())
+    if behaviour is None:
+        policy_loss = -(chosen * targets.advantages).mean()
+    else:
+        ratio = (chosen - behaviour).exp()
+        clipped = ratio.clamp(1.0 - config.clip_range, 1.0 + config.clip_range)
+        policy_loss = -torch.min(ratio * targets.advantages,
+                                 clipped * targets.advantages).mean()
+    value_loss = (values - targets.returns).pow(2).mean()
+    return policy_loss, value_loss, entropy
 
-    def stats(applied, reason, grad_norm):
-        return UpdateStats(applied, reason, _number(total_loss), _number(policy_loss),
-                           _number(value_loss), _number(entropy), grad_norm,
-                           _number(returns.mean()), **auxiliary)
 
+def _imitation_term(rollout: Rollout, logits: torch.Tensor, config: A2CConfig, figures: dict):
+    """``lambda_IM L_IM`` where the rollout carries expert labels (0 otherwise)."""
+    if rollout.expert_actions is None or config.imitation_weight <= 0.0:
+        return torch.zeros(())
+    imitation_loss = functional.cross_entropy(logits.flatten(0, 1),
+                                              rollout.expert_actions.flatten())
+    figures['imitation_loss'] = _number(imitation_loss)
+    figures['expert_agreement'] = _number(
+        (logits.argmax(dim=-1) == rollout.expert_actions).float().mean())
+    return config.imitation_weight * imitation_loss
+
+
+def _guarded_step(policy: MACNPolicy, optimizer: torch.optim.Optimizer,
+                  total_loss: torch.Tensor, config: A2CConfig):
+    """Step 5: ``(None, grad norm)`` after a clipped Adam step, or ``(reason, norm)``."""
     if not math.isfinite(_number(total_loss)):
         optimizer.zero_grad(set_to_none=True)
-        return stats(False, f'non-finite loss {_number(total_loss)}; update skipped', math.nan)
+        return f'non-finite loss {_number(total_loss)}; update skipped', math.nan
     total_loss.backward()
     grad_norm = float(torch.nn.utils.clip_grad_norm_(policy.parameters(), config.max_grad_norm))
     if not math.isfinite(grad_norm):
         optimizer.zero_grad(set_to_none=True)
-        return stats(False, f'non-finite gradient norm {grad_norm}; update skipped', grad_norm)
+        return f'non-finite gradient norm {grad_norm}; update skipped', grad_norm
     optimizer.step()
-    return stats(True, None, grad_norm)
+    return None, grad_norm
+
+
+def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Rollout,
+               config: A2CConfig,
+               generator: Optional[torch.Generator] = None) -> UpdateStats:
+    """
+    Update on ``rollout``, guarded (see the module docstring): one gradient step (A2C).
+
+    With ``config.epochs`` or ``config.minibatches`` above 1 the rollout is reused instead
+    (:func:`_reused_update`); ``generator`` then shuffles the minibatches.
+    """
+    _check_rollout(policy, rollout)
+    if config.epochs * config.minibatches > 1:
+        return _reused_update(policy, optimizer, rollout, config, generator)
+    policy.train()
+    optimizer.zero_grad(set_to_none=True)
+    unroll = policy.unroll(rollout.scans, rollout.initial_state, rollout.episode_starts)
+    logits, values = unroll.logits[:-1], unroll.values[:-1]
+    pseudo_rewards, auxiliary_loss, figures = _auxiliary_terms(
+        policy, rollout, unroll.features[:-1], config)
+    targets = _targets(rollout, pseudo_rewards, values, unroll.values[-1], config)
+    policy_loss, value_loss, entropy = _actor_critic_terms(logits, values, rollout.actions,
+                                                           targets, config)
+    total_loss = (policy_loss + config.value_coefficient * value_loss
+                  - config.entropy_coefficient * entropy + auxiliary_loss
+                  + _imitation_term(rollout, logits, config, figures))
+    reason, grad_norm = _guarded_step(policy, optimizer, total_loss, config)
+    return UpdateStats(reason is None, reason, _number(total_loss), _number(policy_loss),
+                       _number(value_loss), _number(entropy), grad_norm,
+                       _number(targets.returns.mean()), **figures)
+
+
+def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Rollout,
+                   config: A2CConfig, generator: Optional[torch.Generator]) -> UpdateStats:
+    """
+    ``epochs`` passes over ``rollout``, each in ``minibatches`` groups of whole env sequences.
+
+    Targets, pseudo-rewards and ``log pi_old`` come from one pass without gradient before any
+    step (the policy that collected the rollout); every group is then unrolled again from its
+    saved recurrent state and takes one guarded step on the clipped surrogate, the value error
+    to the fixed targets and its own auxiliary losses. A non-finite step restores the weights
+    and optimizer state of before the update: nothing of it is applied. Losses reported are
+    the means over the steps; the gradient norm is the largest.
+    """
+    envs = rollout.actions.shape[1]
+    if envs % config.minibatches:
+        raise RLError(f'A2CConfig.minibatches ({config.minibatches}) must divide the '
+                      f"rollout's {envs} environments")
+    policy.train()
+    with torch.no_grad():
+        unroll = policy.unroll(rollout.scans, rollout.initial_state, rollout.episode_starts)
+        pseudo_rewards, _, figures = _auxiliary_terms(policy, rollout, unroll.features[:-1],
+                                                      config)
+        targets = _targets(rollout, pseudo_rewards, unroll.values[:-1], unroll.values[-1],
+                           config)
+        behaviour = functional.log_softmax(unroll.logits[:-1], dim=-1).gather(
+            -1, rollout.actions.unsqueeze(-1)).squeeze(-1)
+        _imitation_term(rollout, unroll.logits[:-1], config, figures)
+    saved = (copy.deepcopy(policy.state_dict()), copy.deepcopy(optimizer.state_dict()))
+    sums = {'total': 0.0, 'policy': 0.0, 'value': 0.0, 'entropy': 0.0}
+    largest_norm, steps = 0.0, 0
+    for _ in range(config.epochs):
+        order = torch.randperm(envs, generator=generator)
+        for group in order.view(config.minibatches, -1):
+            part = rollout.envs(group)
+            part_targets = _Targets(*(field[:, group] for field in targets))
+            optimizer.zero_grad(set_to_none=True)
+            unroll = policy.unroll(part.scans, part.initial_state, part.episode_starts)
+            logits, values = unroll.logits[:-1], unroll.values[:-1]
+            _, auxiliary_loss, step_figures = _auxiliary_terms(policy, part,
+                                                               unroll.features[:-1], config)
+            policy_loss, value_loss, entropy = _actor_critic_terms(
+                logits, values, part.actions, part_targets, config, behaviour[:, group])
+            total_loss = (policy_loss + config.value_coefficient * value_loss
+                          - config.entropy_coefficient * entropy + auxiliary_loss
+                          + _imitation_term(part, logits, config, step_figures))
+            reason, grad_norm = _guarded_step(policy, optimizer, total_loss, config)
+            if reason is not None:
+                policy.load_state_dict(saved[0])
+                optimizer.load_state_dict(saved[1])
+                return UpdateStats(False, f'{reason} (pass step {steps + 1}; the whole '
+                                   'update undone)', _number(total_loss),
+                                   _number(policy_loss), _number(value_loss),
+                                   _number(entropy), grad_norm,
+                                   _number(targets.returns.mean()), **figures)
+            for key, value in (('total', total_loss), ('policy', policy_loss),
+                               ('value', value_loss), ('entropy', entropy)):
+                sums[key] += _number(value)
+            largest_norm, steps = max(largest_norm, grad_norm), steps + 1
+    return UpdateStats(True, None, sums['total'] / steps, sums['policy'] / steps,
+                       sums['value'] / steps, sums['entropy'] / steps, largest_norm,
+                       _number(targets.returns.mean()), **figures)
