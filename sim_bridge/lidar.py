@@ -17,8 +17,9 @@ from macn_nav.scan import NO_RETURN, ScanSpec, TOO_CLOSE
 import numpy as np
 
 HIT_FRACTION = itemgetter(2)  # rayTestBatch result: (object, link, fraction, position, normal)
-MAX_RAYS_PER_CALL = 16384
-"""pybullet's ``MAX_RAY_INTERSECTION_BATCH_SIZE``: larger batches are split."""
+MAX_RAYS_PER_CALL = 16383
+"""One less than pybullet's ``MAX_RAY_INTERSECTION_BATCH_SIZE`` (16384), the most rays one
+``rayTestBatch`` casts: a batch of 16384 returns no result at all. Larger batches are split."""
 
 
 class Lidar:
