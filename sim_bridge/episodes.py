@@ -150,7 +150,8 @@ class EpisodeBatch:
             history[:, 0] = applied
             applied = history[envs, self._command_latency]
         linear = applied[:, 0] * self._dynamics[:, 0] + self._dynamics[:, 2]
-        angular = applied[:, 1] * self._dynamics[:, 1] + self._dynamics[:, 3]
+        angular = self.randomization.turn(applied[:, 1] * self._dynamics[:, 1]
+                                          + self._dynamics[:, 3])
         if self.randomization.wheel_slip:
             slip = np.array([self.randomization.slip_factor(rng) for rng in self.rngs])
             linear, angular = linear * slip, angular * slip
@@ -164,7 +165,7 @@ class EpisodeBatch:
             scans[:, 1:] = scans[:, :-1]
             scans[:, 0] = true_ranges
             delivered = scans[envs, self._scan_latency]
-        if self.randomization.scan_noise or self.randomization.dropout:
+        if self.randomization.corrupts_scans:
             delivered = np.stack([self.randomization.corrupt(delivered[index], rng, self.spec)
                                   for index, rng in enumerate(self.rngs)])
         observations = normalise_ranges(delivered, self.spec)
