@@ -1,11 +1,13 @@
 """
 Sim-to-"real" fine-tuning through the ROS nodes: success with and without ``learner_node``.
 
-Both runs drive sim-trained weights (``--checkpoint``, default the shipped ones for the world)
-on ``sim_bridge`` with the ``reality_gap`` preset (the stand-in real robot), through
+Both runs drive sim-trained weights (``--checkpoint``, default the shipped ones for the world:
+circuit's for the ``lab``) on ``sim_bridge`` with the stand-in real robot (default: the ``lab``
+world with the ``real_scarab`` preset, see :data:`sim_bridge.randomization.PRESETS`), through
 ``policy_node`` and ``goal_checker`` exactly as ``macn_bringup`` starts them, same seeds; the
-second run adds ``learner_node``. Prints each run's outcomes, writes a plot of both success
-curves (cumulative and rolling over 10 episodes), and ends with one JSON line.
+second run adds ``learner_node`` (``--frozen-only`` skips it: its entry is then ``null``).
+Prints each run's outcomes, writes a plot of the success curves (cumulative and rolling over 10
+episodes), and ends with one JSON line.
 
 Example: ``python bench/finetune_gap.py --episodes 30 --seed 0``.
 """
@@ -28,7 +30,11 @@ ROLLING = 10
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument('--world', default='circuit')
+    parser.add_argument('--world', default='lab')
+    parser.add_argument('--randomization', default='real_scarab',
+                        help='sim_bridge preset of the stand-in robot')
+    parser.add_argument('--frozen-only', action='store_true',
+                        help='run the frozen weights only, without learner_node')
     parser.add_argument('--checkpoint', default='', help='sim-trained weights (default shipped)')
     parser.add_argument('--episodes', type=int, default=30)
     parser.add_argument('--seed', type=int, default=0)
@@ -42,7 +48,7 @@ def parse_args(argv=None):
 def drive_stack(args, checkpoint, finetune, work_dir):
     """Run one stack for ``args.episodes`` episodes; returns the end events."""
     stack = argparse.Namespace(world=args.world, checkpoint=checkpoint,
-                               randomization='reality_gap', seed=args.seed,
+                               randomization=args.randomization, seed=args.seed,
                                real_time_factor=args.real_time_factor, greedy=False, record='',
                                episodes=args.episodes, timeout=args.timeout)
     log_dir = work_dir / ('finetune_logs' if finetune else 'frozen_logs')
@@ -98,13 +104,15 @@ def rolling(values):
     return [float(np.mean(values[max(0, i + 1 - ROLLING):i + 1])) for i in range(len(values))]
 
 
-def plot(results, path):
+def plot(results, randomization, path):
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot
 
     figure, (success_axis, reward_axis) = pyplot.subplots(1, 2, figsize=(10, 3.5))
     for name, result in results.items():
+        if result is None:
+            continue
         goals = [outcome == 'goal' for outcome in result['outcomes']]
         episodes = np.arange(1, len(goals) + 1)
         success_axis.plot(episodes, rolling(goals), label=f'{name} (rolling {ROLLING})')
@@ -115,7 +123,7 @@ def plot(results, path):
     success_axis.set_ylim(-0.02, 1.02)
     reward_axis.set_ylabel(f'episode reward (rolling {ROLLING})')
     for axis in (success_axis, reward_axis):
-        axis.set_xlabel('episode on the reality-gap robot')
+        axis.set_xlabel(f'episode on the {randomization} robot')
         axis.legend(fontsize=8)
     figure.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -129,15 +137,18 @@ def main(argv=None):
     work_dir = Path(tempfile.mkdtemp(prefix='finetune_gap_'))
     results = {}
     for name, finetune in (('frozen', False), ('finetune', True)):
+        if finetune and args.frozen_only:
+            results[name] = None
+            continue
         results[name] = summary(drive_stack(args, checkpoint, finetune, work_dir),
                                 get_world(args.world).goal_reward)
         print(f'{name}: {results[name]["success_rate"]:.0%} success over {args.episodes} '
               f'episodes, last {ROLLING}: {results[name][f"success_last_{ROLLING}"]:.0%}',
               flush=True)
-    plot(results, args.plot)
+    plot(results, args.randomization, args.plot)
     print(f'plot: {args.plot}; learner files in {work_dir / "learner"}')
     print(json.dumps({'world': args.world, 'checkpoint': checkpoint, 'seed': args.seed,
-                      'episodes': args.episodes, 'randomization': 'reality_gap',
+                      'episodes': args.episodes, 'randomization': args.randomization,
                       'gate_episodes': args.gate_episodes, 'plot': args.plot, **results}))
 
 

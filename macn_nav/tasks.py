@@ -169,6 +169,10 @@ TASKS = {
         # Past the chair on its south side and the trash can on its north side.
         teacher_route=((5.0, 6.9), (6.3, 6.85), (7.0, 6.65), (7.8, 6.8), (8.6, 7.1),
                        (9.6, 7.0), (10.9, 7.0), (10.9, 9.3))),
+    'lab': WorldTask(
+        goal=CircleRegion(5.0, 3.3, 0.5), start=(0.7, 3.2, math.pi / 2), goal_reward=500.0,
+        start_region=StartRegion(0.7, 2.9, 0.7, 3.5, lateral=0.2, heading_jitter=0.3),
+        route=((0.7, 2.9), (0.7, 5.0), (5.0, 5.0), (5.0, 3.3))),
 }
 """The built-in worlds' tasks by world name (:data:`sim_bridge.worlds.WORLDS` has the walls)."""
 

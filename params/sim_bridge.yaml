@@ -2,7 +2,7 @@
 sim_bridge:
   ros__parameters:
     world: circuit           # circuit, circuit2, levine_world or map:<path to map yaml>
-    randomization: nominal   # nominal, reality_gap, domain_randomization
+    randomization: nominal   # nominal, reality_gap, domain_randomization, real_scarab
     random_start: false      # draw the start pose along the corridor at each reset
     # start: [1.0, 2.0, 0.0]  # map worlds: start [x, y, yaw] (unset: the map YAML's start key)
     # goal: [3.0, 2.0, 0.4]   # map worlds: goal disc [x, y, radius] (unset: the YAML's goal key)

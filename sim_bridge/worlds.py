@@ -143,7 +143,28 @@ def levine_world() -> WorldSpec:
     return _built_in('levine_world', outer + rooms + furniture)
 
 
-WORLDS = {'circuit': circuit, 'circuit2': circuit2, 'levine_world': levine_world}
+def lab() -> WorldSpec:
+    """
+    Build a furnished lab on circuit's 5.7 m x 5.7 m free floor: the stand-in real arena.
+
+    The paper's robot ran in "an environment approximately similar in scale and size to circuit
+    world ... set up using furniture" (§V.C). Here the island is two rows of desks with a 0.5 m
+    gap, the north corridor has a partition with a 0.8 m doorway, and the goal disc (r = 0.5 m)
+    is on the east side instead of the north-east corner, so the circuit-trained turn into the
+    north-east corner overshoots it. A trash can stands against the west wall 1.3 m ahead of
+    the start, a cabinet against the east wall south of the goal, a chair in the south-east
+    corner. Start on the west corridor heading north; path: 1.8 m north + 4.3 m east through
+    the doorway + 1.7 m south - 0.5 m = 7.3 m (~365 steps). Randomised starts: west corridor,
+    y in [2.9, 3.5], path at most 7.6 m.
+    """
+    desks = (solid(1.4, 1.4, 2.6, 4.3), solid(3.1, 1.4, 4.3, 4.3))
+    partition = (solid(2.9, 4.3, 3.05, 4.6), solid(2.9, 5.4, 3.05, 5.7))
+    furniture = (_furniture(0.15, 4.5, TRASH_CAN), solid(5.2, 1.0, 5.7, 2.0),
+                 _furniture(5.45, 0.25, CHAIR))
+    return _built_in('lab', _ring(5.7, 5.7, desks[0]) + desks[1:] + partition + furniture)
+
+
+WORLDS = {'circuit': circuit, 'circuit2': circuit2, 'levine_world': levine_world, 'lab': lab}
 """Built-in worlds by name; each function's docstring gives the geometry and path lengths."""
 
 

@@ -21,7 +21,8 @@ def drive(teacher, env, seed, blocker=None):
 
 
 @pytest.mark.parametrize('world, blocker', [('circuit', None), ('levine_world', None),
-                                            ('circuit2', False), ('circuit2', True)])
+                                            ('lab', None), ('circuit2', False),
+                                            ('circuit2', True)])
 def test_the_teacher_reaches_the_goal_from_random_starts(world, blocker):
     env = ScarabNavEnv(world, random_start=True)
     teacher = PathTeacher(TASKS[world].teacher_paths)

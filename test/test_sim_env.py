@@ -190,7 +190,7 @@ def test_render_draws_the_trajectory(tmp_path):
     assert path.stat().st_size < 200_000
 
 
-@pytest.mark.parametrize('world', ['circuit', 'circuit2', 'levine_world'])
+@pytest.mark.parametrize('world', ['circuit', 'circuit2', 'levine_world', 'lab'])
 def test_randomised_starts_are_collision_free(world):
     batch = EpisodeBatch(world, random_start=True)
     poses = []

@@ -35,7 +35,8 @@ def parse_args(argv=None):
     parser.add_argument('--real-time-factor', type=float, default=5.0,
                         help='simulated seconds per wall second, 0.1 to 20')
     parser.add_argument('--randomization', default='nominal',
-                        help='sim_bridge preset: nominal, reality_gap, domain_randomization')
+                        help='sim_bridge preset: nominal, reality_gap, domain_randomization, '
+                        'real_scarab')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--greedy', action='store_true',
                         help='take the most likely action instead of sampling')
