@@ -12,7 +12,8 @@ preset on the same step budget in the same run, so the throughputs compare on on
 state. Written to
 ``--out``: ``peers.md`` (episodes to a 90 % rolling success rate, final rolling success,
 evaluation success rates, env steps/s), ``curves_<world>.png`` and one ``episodes.csv`` per
-run; the last stdout line is one JSON object with every run.
+run; the last stdout line is one JSON object with every run. A comparison killed between
+cells resumes when rerun with the same ``--out`` (finished cells are read back, not retrained).
 
 Needs the optional peers dependencies: ``pip install -r requirements-peers.txt``.
 
@@ -30,6 +31,7 @@ import time
 from ablation import episodes_to, mean_std, report, success_cells  # noqa: I100
 from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
+from macn_nav.atomic import write_atomically
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
 from macn_nav.training.starts import RouteStarts
@@ -132,9 +134,47 @@ def score_peer(model, world, episodes, seed, deterministic) -> float:
     return goals / episodes
 
 
+def finished_cell(directory: Path, args):
+    """
+    Read back the figures of a cell that an earlier run of this comparison finished, or None.
+
+    A comparison killed between cells restarts where it stopped: each finished cell leaves
+    ``cell.json`` beside its ``episodes.csv``. One left by other settings is refused.
+    """
+    path = directory / 'cell.json'
+    if not path.exists():
+        return None
+    cell = json.loads(path.read_text())
+    if cell.get('settings') != cell_settings(args):
+        raise SystemExit(f'{path} was written with other settings ({cell.get("settings")}); '
+                         'choose another --out')
+    print(f'{directory}: finished earlier, read back', file=sys.stderr)
+    return cell
+
+
+def cell_settings(args) -> dict:
+    """Return what a cell's result depends on besides peer and seed (compared on resume)."""
+    return {'steps': args.steps, 'num_envs': args.num_envs, 'fixed_start': args.fixed_start,
+            'route_start_fraction': args.route_start_fraction,
+            'collision_reward': args.collision_reward, 'reward_scale': args.reward_scale,
+            'eval_episodes': args.eval_episodes}
+
+
+def keep_cell(directory: Path, cell: dict, args) -> dict:
+    """Write ``cell.json`` (atomically) so that a restarted comparison skips this cell."""
+    cell = {**cell, 'settings': cell_settings(args)}
+    write_atomically(directory / 'cell.json', json.dumps(cell))
+    return cell
+
+
 def run_peer(name, world, seed, args) -> dict:
-    """Train and score one peer for one seed."""
+    """Train and score one peer for one seed (or read back the figures of a finished one)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
+
+    directory = args.out / world / name / f'seed_{seed}'
+    done = finished_cell(directory, args)
+    if done is not None:
+        return done
 
     log = EpisodeLog(all_route_starts=args.route_start_fraction >= 1.0)
     route = None
@@ -154,7 +194,6 @@ def run_peer(name, world, seed, args) -> dict:
     started = time.monotonic()
     model.learn(total_timesteps=args.steps)
     wall = time.monotonic() - started
-    directory = args.out / world / name / f'seed_{seed}'
     log.write(directory / 'episodes.csv')
     cell = {'peer': name, 'world': world, 'seed': seed, 'env_steps': log.env_steps,
             'episodes': len(log.rows), 'steps_per_s': log.env_steps / wall,
@@ -164,22 +203,27 @@ def run_peer(name, world, seed, args) -> dict:
             'eval_success_greedy': score_peer(model, world, args.eval_episodes, seed, True),
             'csv': str(directory / 'episodes.csv')}
     venv.close()
-    return cell
+    return keep_cell(directory, cell, args)
 
 
 def run_macn(world, seed, args) -> dict:
     """Our ``ma_ac_ar`` preset on the same step budget, scored with ``macn_eval``."""
     directory = args.out / world / 'macn_ma_ac_ar' / f'seed_{seed}'
+    done = finished_cell(directory, args)
+    if done is not None:
+        return done
     run, rows, wall, sampled, greedy = train_and_score(
         world, {'seed': seed, 'steps': args.steps, 'episodes': None, 'num_envs': args.num_envs,
                 **env_settings(args)},
         directory, f'bench/peers.py {world} macn {seed}', args.eval_episodes, seed)
-    return {'peer': 'macn_ma_ac_ar', 'world': world, 'seed': seed,
-            'env_steps': run.progress.env_steps, 'episodes': run.progress.episodes,
-            'steps_per_s': run.progress.env_steps / wall, 'episodes_to_90': episodes_to(rows),
-            'final_rolling_success': float(rows[-1]['rolling_success']),
-            'eval_success_sampled': sampled['success_rate'],
-            'eval_success_greedy': greedy['success_rate'], 'csv': str(directory / 'episodes.csv')}
+    return keep_cell(directory, {
+        'peer': 'macn_ma_ac_ar', 'world': world, 'seed': seed,
+        'env_steps': run.progress.env_steps, 'episodes': run.progress.episodes,
+        'steps_per_s': run.progress.env_steps / wall, 'episodes_to_90': episodes_to(rows),
+        'final_rolling_success': float(rows[-1]['rolling_success']),
+        'eval_success_sampled': sampled['success_rate'],
+        'eval_success_greedy': greedy['success_rate'], 'csv': str(directory / 'episodes.csv')},
+        args)
 
 
 def table(cells, args) -> str:
