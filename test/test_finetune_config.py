@@ -1,6 +1,6 @@
 """The learner's settings are the one source of its parameters, its params file and --config."""
 
-from dataclasses import fields
+from dataclasses import fields, replace
 
 from macn_nav.finetune.config import (A2C_RANGES, GateConfig, LearnerConfig,
                                       LearnerNodeSettings, LearningError)
@@ -58,7 +58,8 @@ def test_values_build_nested_settings_and_keep_what_is_not_a_parameter():
         {'discount': 0.9, 'reward_scale': 1, 'rollout_steps': 12, 'gate.episodes': 2,
          'torch_threads': 2}, 'test', SETTINGS)
     assert settings == LearnerNodeSettings(torch_threads=2)
-    assert config.a2c == A2CConfig(rollout_steps=12, discount=0.9, reward_scale=1.0)
+    assert config.a2c == replace(LearnerConfig().a2c, rollout_steps=12, discount=0.9,
+                                 reward_scale=1.0)
     assert config.gate == GateConfig(episodes=2) and config.goal_reward == 500.0
     assert isinstance(config.a2c.reward_scale, float)
 

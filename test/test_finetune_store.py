@@ -84,10 +84,12 @@ def test_an_unreadable_queue_is_a_learning_error(tmp_path, damage):
 def test_the_log_has_one_line_per_episode(tmp_path):
     store = LearnerStore(tmp_path)
     first, second = episode(3), episode(2, outcome='timeout', seed=1)
-    store.append_log(first, True, 'trained')
-    store.append_log(second, False, 'dropped')
+    store.append_log(first, True, 'trained', 1.5, 0)
+    store.append_log(second, False, 'dropped', 0.25, 2)
     lines = [json.loads(line) for line in store.log.read_text().splitlines()]
     assert [(line['outcome'], line['trained'], line['note'], line['steps']) for line in lines] \
         == [('goal', True, 'trained', 3), ('timeout', False, 'dropped', 2)]
     assert lines[0]['actions'] == first.actions.tolist()
     assert lines[1]['scan_stamps'] == second.stamps.tolist() and lines[0]['total_reward'] == 3.0
+    timing = [(line['learn_seconds'], line['queued_after']) for line in lines]
+    assert timing == [(1.5, 0), (0.25, 2)]

@@ -11,6 +11,7 @@ it (files, timing, threads). The two are the single source of ``learner_node``'s
 
 from dataclasses import dataclass, field
 import math
+from typing import List
 
 from macn_nav.rl.config import A2CConfig
 import numpy as np
@@ -62,7 +63,11 @@ class LearnerConfig:
     """Rewards, update and gate settings of the on-robot learner."""
 
     a2c: A2CConfig = field(
-        default=A2CConfig(discount=0.99, reward_scale=0.01),
+        default=A2CConfig(
+            discount=0.99, reward_scale=0.01, normalize_advantages=True,
+            state_prediction_per_feature=True, reward_prediction_scaled=True,
+            value_coefficient=0.0, state_prediction_weight=0.0, reward_prediction_weight=0.0,
+            action_prediction_weight=0.0),
         # No ``a2c.`` prefix: learner_node's names from the start, and rclpy silently ignores
         # overrides of undeclared names, so a rename would drop old settings unnoticed. No
         # imitation weight: the robot's rollouts have no expert labels for it to act on; no
@@ -73,8 +78,13 @@ class LearnerConfig:
     """
     The update's hyper-parameters (``T`` = 30-step returns, gamma, alpha, beta, lambdas).
 
-    gamma 0.99 and rewards x 0.01, as the shipped weights were trained (``params/train_*``):
-    fine-tuning their critic on another reward scale starts with large, harmful steps.
+    The fields of :data:`RECIPE` as the shipped weights were trained (``params/train_*``):
+    fine-tuning on another reward scale or loss starts with large, harmful steps. Fine-tuning
+    deviations: Adam at 1e-4 (constant), and ``alpha`` and the auxiliary weights 0, so that
+    only the policy term moves the weights and the sim-trained critic stays the baseline: with
+    the training's 0.5 / 0.2 / 0.1 / 0.1 the value and prediction errors of a few unseen
+    episodes reshape the shared encoder, and success fell below the frozen weights' on every
+    setting tried (BENCHMARKS.md).
     """
 
     step_reward: float = field(default=1.0, metadata={'range': (-1e4, 1e4)})
@@ -83,8 +93,11 @@ class LearnerConfig:
     goal_reward: float = field(default=500.0, metadata={'range': (-1e6, 1e6)})
     """Added to ``r_t`` on the step that reaches the goal (paper: 500 circuit, 1000 circuit2)."""
 
-    collision_reward: float = field(default=0.0, metadata={'range': (-1e6, 1e6)})
-    """``r_t`` of the step that collides (it ends the episode, like in simulation)."""
+    collision_reward: float = field(default=-100.0, metadata={'range': (-1e6, 1e6)})
+    """
+    ``r_t`` of the step that collides (it ends the episode, like in simulation); -100 as the
+    shipped weights were trained (their critic's scale of a crash).
+    """
 
     gate: GateConfig = GateConfig()
     """The evaluation gate: when new weights count as worse than the last good ones."""
@@ -94,6 +107,34 @@ class LearnerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise LearningError(f'LearnerConfig.{name} must be a number, got {value!r}')
+
+
+RECIPE = ('rollout_steps', 'discount', 'reward_scale', 'normalize_advantages',
+          'state_prediction_per_feature', 'reward_prediction_scaled', 'entropy_coefficient',
+          'state_prediction_bound', 'reward_prediction_bound', 'max_grad_norm')
+"""
+The :class:`A2CConfig` fields that must be as the weights were trained (with
+``collision_reward``): they define the reward the critic and policy were fitted to and the
+update's scale. :func:`recipe_differences` compares them with a checkpoint's provenance.
+"""
+
+
+def recipe_differences(config: LearnerConfig, provenance: dict) -> List[str]:
+    """
+    Say where ``config`` differs from the training recipe in a checkpoint's ``provenance``.
+
+    One ``'name: learner X, weights trained with Y'`` per field of :data:`RECIPE` and
+    ``collision_reward``; empty when they match or the provenance names no training settings
+    (weights not from ``macn_train``).
+    """
+    settings = provenance.get('settings')
+    if not isinstance(settings, dict) or not isinstance(settings.get('a2c'), dict):
+        return []
+    pairs = [(name, getattr(config.a2c, name), settings['a2c'].get(name)) for name in RECIPE]
+    pairs.append(('collision_reward', config.collision_reward,
+                  settings.get('collision_reward')))
+    return [f'{name}: learner {mine!r}, weights trained with {theirs!r}'
+            for name, mine, theirs in pairs if theirs is not None and mine != theirs]
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,8 @@ class LearnerStore:
     ``learner_state.safetensors`` (weights, Adam state, counters, gate), ``pending.npz``
     (finished episodes not learned from yet), ``checkpoints/ftNNNN.safetensors`` (each published
     version), ``best.safetensors`` (the last good weights) and ``episodes.jsonl`` (one line per
-    episode: version, outcome, reward, actions and scan stamps, whether it was trained on).
+    episode: version, outcome, reward, actions and scan stamps, whether it was trained on,
+    the learning's wall time and the episodes queued behind it).
     Every file but the append-only log is replaced atomically
     (:func:`macn_nav.atomic.write_atomically`, through ``save_checkpoint`` for the weights).
     """
@@ -73,11 +74,13 @@ class LearnerStore:
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
             raise LearningError(f'{self.pending} is unreadable: {error}') from None
 
-    def append_log(self, episode: EpisodeData, trained: bool, note: str):
-        """Add one line to ``episodes.jsonl``."""
+    def append_log(self, episode: EpisodeData, trained: bool, note: str, seconds: float,
+                   waiting: int):
+        """Add one line to ``episodes.jsonl`` (``seconds`` learning it, ``waiting`` after)."""
         line = json.dumps({'version': episode.version, 'outcome': episode.outcome,
                            'total_reward': episode.total_reward, 'steps': len(episode.actions),
-                           'trained': trained, 'note': note,
+                           'trained': trained, 'note': note, 'learn_seconds': seconds,
+                           'queued_after': waiting,
                            'actions': episode.actions.tolist(),
                            'scan_stamps': episode.stamps.tolist()})
         with open(self.log, 'a') as log:

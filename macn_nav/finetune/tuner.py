@@ -16,12 +16,13 @@ Everything a restarted learner needs is persisted in a
 import math
 from pathlib import Path
 import threading
+import time
 from typing import List, NamedTuple, Optional
 
 from macn_nav.checkpoint import (CheckpointError, CheckpointMeta, load_checkpoint,
                                  load_training_state, save_checkpoint, save_training_state)
 from macn_nav.control import weights_version
-from macn_nav.finetune.config import LearnerConfig, LearningError
+from macn_nav.finetune.config import LearnerConfig, LearningError, recipe_differences
 from macn_nav.finetune.episodes import episode_rollouts, EpisodeData
 from macn_nav.finetune.gate import Gate
 from macn_nav.finetune.store import LearnerStore
@@ -77,6 +78,8 @@ class FineTuner:
             self._resume()
         else:
             self._start(initial_checkpoint)
+        self.recipe_differences = recipe_differences(config, self.meta.provenance)
+        """Where the settings differ from the starting weights' training recipe (warn)."""
 
     def _start(self, initial_checkpoint):
         path = Path(initial_checkpoint).expanduser().resolve()
@@ -141,18 +144,26 @@ class FineTuner:
             return bool(self._queue)
 
     def learn_next(self) -> Optional[LearnResult]:
-        """Learn from the oldest queued episode and persist the result; None when none waits."""
+        """
+        Learn from the oldest queued episode and persist the result; None when none waits.
+
+        Episodes that finish meanwhile wait in the queue (persisted, never dropped); the log
+        line gives the learning's wall time and how many waited behind it when it was done.
+        """
         with self._lock:
             if not self._queue:
                 return None
             episode = self._queue[0]
+        started = time.monotonic()
         result = self._learn(episode)
+        seconds = time.monotonic() - started
         with self._lock:
             self._queue.pop(0)
             self.counters['episodes'] += 1
+            waiting = len(self._queue)
         self.save()
         self.store.append_log(episode, any(stats.applied for stats in result.updates),
-                              result.note)
+                              result.note, seconds, waiting)
         return result
 
     def _learn(self, episode: EpisodeData) -> LearnResult:

@@ -92,6 +92,8 @@ class LearnerNode(Node):
         self.worker = threading.Thread(target=self.learn_forever, daemon=True)
         self.worker.start()
 
+        for difference in self.tuner.recipe_differences:
+            self.get_logger().warn(f'not as the starting weights were trained: {difference}')
         counters = ', '.join(f'{name} {value}' for name, value in self.tuner.counters.items())
         if self.tuner.resumed:
             self.get_logger().info(f'resumed from {self.tuner.store.directory}: {counters}')
@@ -210,6 +212,9 @@ def bag_main(argv=None):
         torch.set_num_threads(settings.torch_threads)
         tuner = FineTuner(LearnerStore(args.output_dir), config,
                           settings.checkpoint or default_checkpoint('circuit'))
+        for difference in tuner.recipe_differences:
+            print(f'macn_learn_bag: not as the starting weights were trained: {difference}',
+                  file=sys.stderr)
         for result in learn_from_bag(args.bag, tuner):
             print(result.note, flush=True)
     except (LearningError, CheckpointError, BagError, OSError) as error:
