@@ -29,6 +29,7 @@ learner_node:
     max_grad_norm: 0.5          # global gradient-norm clip, [1e-3, 100]
     trace_decay: 1.0            # lambda of the lambda-returns; 1 = n-step returns (paper), [0, 1]
     epochs: 1                   # passes over each rollout; > 1 reuses it, clipped (not in the paper), [1, 100]
+    anchor_coefficient: 0.0     # weight of KL(last good weights || new) per step; 0 = off (not in the paper), [0, 1e3]
     clip_range: 0.2             # epsilon of the clipped ratio when reused (PPO's 0.2), [1e-3, 10]
     normalize_advantages: true            # standardise A_t per rollout (not in the paper; as trained)
     state_prediction_per_feature: true    # L_SP as a mean over features (not in the paper; as trained)

@@ -54,7 +54,8 @@ A2C_RANGES = {
     'reward_prediction_weight': (0.0, 100.0), 'action_prediction_weight': (0.0, 100.0),
     'state_prediction_bound': (0.0, 1e6), 'reward_prediction_bound': (0.0, 1e6),
     'reward_scale': (1e-6, 1e3), 'learning_rate': (1e-7, 1.0), 'max_grad_norm': (1e-3, 100.0),
-    'trace_decay': (0.0, 1.0), 'epochs': (1, 100), 'clip_range': (1e-3, 10.0)}
+    'trace_decay': (0.0, 1.0), 'epochs': (1, 100), 'clip_range': (1e-3, 10.0),
+    'anchor_coefficient': (0.0, 1e3)}
 """Ranges of the A2C parameters (``A2CConfig`` itself refuses only what no update can use)."""
 
 

@@ -78,6 +78,10 @@ class FineTuner:
             self._resume()
         else:
             self._start(initial_checkpoint)
+        self.anchor = None
+        """The last good weights, which the update's KL term anchors to (when it is on)."""
+        if config.a2c.anchor_coefficient > 0.0:
+            self._set_anchor(load_checkpoint(self.gate.good_checkpoint)[0])
         self.recipe_differences = recipe_differences(config, self.meta.provenance)
         """Where the settings differ from the starting weights' training recipe (warn)."""
 
@@ -112,6 +116,11 @@ class FineTuner:
         # A crash between writing the state and the queue leaves learned episodes queued.
         self._queue = pending[max(0, self.counters['episodes'] - learned):]
         self.resumed = True
+
+    def _set_anchor(self, policy):
+        if self.config.a2c.anchor_coefficient > 0.0:
+            self.anchor = policy.eval()
+            self.anchor.requires_grad_(False)
 
     @property
     def accepted_versions(self) -> List[str]:
@@ -185,6 +194,7 @@ class FineTuner:
             self.counters['promotions'] += 1
             policy, meta = load_checkpoint(self.gate.good_checkpoint)
             save_checkpoint(self.store.best, policy, meta)
+            self._set_anchor(policy)
             summary += f'; gate passed, {self.gate.good_version} is the new best'
         if episode.problem is not None:
             self.counters['dropped_episodes'] += 1
@@ -205,15 +215,27 @@ class FineTuner:
         return LearnResult(updates, self._publish(), note)
 
     def train(self, episode: EpisodeData) -> List[UpdateStats]:
-        """One guarded A2C + AR update per ``T``-step rollout of the episode, in order."""
+        """
+        One guarded A2C + AR update per ``T``-step rollout of the episode, in order.
+
+        With ``anchor_coefficient > 0`` each update is given the last good weights' logits on
+        its steps (their own recurrent state carried through the episode) for the KL anchor.
+        """
         results = []
         state = self.policy.initial_state(1)
+        anchor_state = None if self.anchor is None else self.anchor.initial_state(1)
         for _, rollout in episode_rollouts(episode, self.config.a2c.rollout_steps):
             rollout = rollout._replace(initial_state=detach_state(state))
+            anchor_logits = None
             with torch.no_grad():  # where the weights before this update take the memory
                 state = self.policy.unroll(rollout.scans[:-1], state,
                                            rollout.episode_starts[:-1]).state
-            stats = a2c_update(self.policy, self.optimizer, rollout, self.config.a2c)
+                if self.anchor is not None:
+                    anchored = self.anchor.unroll(rollout.scans[:-1], anchor_state,
+                                                  rollout.episode_starts[:-1])
+                    anchor_logits, anchor_state = anchored.logits, anchored.state
+            stats = a2c_update(self.policy, self.optimizer, rollout, self.config.a2c,
+                               anchor_logits=anchor_logits)
             self.counters['updates' if stats.applied else 'skipped_updates'] += 1
             results.append(stats)
         self.counters['trained_episodes'] += 1
@@ -246,6 +268,7 @@ class FineTuner:
         except CheckpointError as error:
             raise LearningError(f'cannot roll back: {error}') from None
         self.policy.load_state_dict(policy.state_dict())
+        self._set_anchor(policy)
         # Adam's moments belong to the rejected trajectory of the weights.
         self.optimizer = make_optimizer(self.policy, self.config.a2c)
         self.version = self.gate.good_version

@@ -121,6 +121,13 @@ class A2CConfig:
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (not given in the paper; the usual A2C value)."""
 
+    anchor_coefficient: float = 0.0
+    """
+    Weight of ``E_t[KL(pi_anchor(.|s_t) || pi_theta(.|s_t))]``, a penalty on leaving an anchor
+    policy whose logits the caller gives the update (not in the paper; the on-robot learner
+    anchors to its last good weights). 0, the default, adds nothing: the update is unchanged.
+    """
+
     def __post_init__(self):
         for name in ('rollout_steps', 'epochs', 'minibatches'):
             value = getattr(self, name)

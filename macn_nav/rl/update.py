@@ -29,6 +29,10 @@ For a rollout of ``T x B`` transitions the update
    non-finite: then nothing is applied (weights and optimizer state stay as they were) and
    :class:`UpdateStats` says why.
 
+With ``anchor_coefficient > 0`` and ``anchor_logits`` (an anchor policy's logits on the
+rollout's steps, not in the paper) ``L_total`` gains ``anchor_coefficient *
+E_t[KL(pi_anchor || pi)]``: a trust region around the anchor (the learner's last good weights).
+
 With ``epochs`` or ``minibatches`` above 1 (not in the paper) steps 1–3 run once without
 gradient and the rollout is then reused: ``epochs`` passes, each over ``minibatches`` groups of
 whole env sequences, each group one step 4–5 with the policy term replaced by PPO's clipped
@@ -97,6 +101,9 @@ class UpdateStats:
 
     expert_agreement: Optional[float] = None
     """Share of steps where the most likely action is the expert's; None without expert."""
+
+    anchor_kl: Optional[float] = None
+    """``E_t[KL(pi_anchor || pi)]`` before the step; None without an anchor term."""
 
 
 def make_optimizer(policy: MACNPolicy, config: A2CConfig) -> torch.optim.Adam:
@@ -232,6 +239,18 @@ def _imitation_term(rollout: Rollout, logits: torch.Tensor, config: A2CConfig, f
     return config.imitation_weight * imitation_loss
 
 
+def _anchor_term(logits: torch.Tensor, anchor_logits: Optional[torch.Tensor],
+                 config: A2CConfig, figures: dict):
+    """``anchor_coefficient * E_t[KL(pi_anchor || pi)]`` with anchor logits (0 otherwise)."""
+    if anchor_logits is None or config.anchor_coefficient <= 0.0:
+        return torch.zeros(())
+    anchor = functional.log_softmax(anchor_logits.detach(), dim=-1)
+    divergence = (anchor.exp() * (anchor - functional.log_softmax(logits, dim=-1))).sum(
+        dim=-1).mean()
+    figures['anchor_kl'] = _number(divergence)
+    return config.anchor_coefficient * divergence
+
+
 def _guarded_step(policy: MACNPolicy, optimizer: torch.optim.Optimizer,
                   total_loss: torch.Tensor, config: A2CConfig):
     """Step 5: ``(None, grad norm)`` after a clipped Adam step, or ``(reason, norm)``."""
@@ -248,17 +267,23 @@ def _guarded_step(policy: MACNPolicy, optimizer: torch.optim.Optimizer,
 
 
 def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Rollout,
-               config: A2CConfig,
-               generator: Optional[torch.Generator] = None) -> UpdateStats:
+               config: A2CConfig, generator: Optional[torch.Generator] = None,
+               anchor_logits: Optional[torch.Tensor] = None) -> UpdateStats:
     """
     Update on ``rollout``, guarded (see the module docstring): one gradient step (A2C).
 
     With ``config.epochs`` or ``config.minibatches`` above 1 the rollout is reused instead
-    (:func:`_reused_update`); ``generator`` then shuffles the minibatches.
+    (:func:`_reused_update`); ``generator`` then shuffles the minibatches. ``anchor_logits``
+    ``(T, B, actions)``: the anchor policy's logits on ``scans[:-1]``, for
+    ``config.anchor_coefficient``.
     """
     _check_rollout(policy, rollout)
+    if anchor_logits is not None and tuple(anchor_logits.shape) != (
+            *rollout.actions.shape, policy.action_count):
+        raise RLError(f'anchor_logits has shape {tuple(anchor_logits.shape)}, expected '
+                      f'{(*rollout.actions.shape, policy.action_count)}')
     if config.epochs * config.minibatches > 1:
-        return _reused_update(policy, optimizer, rollout, config, generator)
+        return _reused_update(policy, optimizer, rollout, config, generator, anchor_logits)
     policy.train()
     optimizer.zero_grad(set_to_none=True)
     unroll = policy.unroll(rollout.scans, rollout.initial_state, rollout.episode_starts)
@@ -270,7 +295,8 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
                                                            targets, config)
     total_loss = (policy_loss + config.value_coefficient * value_loss
                   - config.entropy_coefficient * entropy + auxiliary_loss
-                  + _imitation_term(rollout, logits, config, figures))
+                  + _imitation_term(rollout, logits, config, figures)
+                  + _anchor_term(logits, anchor_logits, config, figures))
     reason, grad_norm = _guarded_step(policy, optimizer, total_loss, config)
     return UpdateStats(reason is None, reason, _number(total_loss), _number(policy_loss),
                        _number(value_loss), _number(entropy), grad_norm,
@@ -278,7 +304,8 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
 
 
 def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Rollout,
-                   config: A2CConfig, generator: Optional[torch.Generator]) -> UpdateStats:
+                   config: A2CConfig, generator: Optional[torch.Generator],
+                   anchor_logits: Optional[torch.Tensor]) -> UpdateStats:
     """
     ``epochs`` passes over ``rollout``, each in ``minibatches`` groups of whole env sequences.
 
@@ -303,6 +330,7 @@ def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout
         behaviour = functional.log_softmax(unroll.logits[:-1], dim=-1).gather(
             -1, rollout.actions.unsqueeze(-1)).squeeze(-1)
         _imitation_term(rollout, unroll.logits[:-1], config, figures)
+        _anchor_term(unroll.logits[:-1], anchor_logits, config, figures)
     saved = (copy.deepcopy(policy.state_dict()), copy.deepcopy(optimizer.state_dict()))
     sums = {'total': 0.0, 'policy': 0.0, 'value': 0.0, 'entropy': 0.0}
     largest_norm, steps = 0.0, 0
@@ -320,7 +348,9 @@ def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout
                 logits, values, part.actions, part_targets, config, behaviour[:, group])
             total_loss = (policy_loss + config.value_coefficient * value_loss
                           - config.entropy_coefficient * entropy + auxiliary_loss
-                          + _imitation_term(part, logits, config, step_figures))
+                          + _imitation_term(part, logits, config, step_figures)
+                          + _anchor_term(logits, None if anchor_logits is None
+                                         else anchor_logits[:, group], config, step_figures))
             reason, grad_norm = _guarded_step(policy, optimizer, total_loss, config)
             if reason is not None:
                 policy.load_state_dict(saved[0])
