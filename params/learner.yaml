@@ -34,6 +34,7 @@ learner_node:
     normalize_advantages: true            # standardise A_t per rollout (not in the paper; as trained)
     state_prediction_per_feature: true    # L_SP as a mean over features (not in the paper; as trained)
     reward_prediction_scaled: true        # RP predicts the scaled reward (not in the paper; as trained)
+    centre_pseudo_rewards: false          # r_SP + r_RP minus their rollout mean (not in the paper)
     gate.episodes: 5            # K: episodes of new weights vs K of the last good ones, [1, 1000]
     gate.return_margin: 0.2     # roll back when the mean return drops by more than 20 %, [0, 100]
     gate.success_margin: 0.2    # ... or the success rate drops by more than 0.2, [0, 1]

@@ -6,6 +6,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from macn_nav.model import build_policy, ModelConfig
 from macn_nav.model.policy import orthogonal_initialise
 from macn_nav.rl import a2c_update, A2CConfig, make_optimizer, n_step_returns, RLError, Trainer
+from macn_nav.rl.update import _auxiliary_terms
 from macn_nav.training.settings import TrainError, TrainSettings
 import numpy as np
 import pytest
@@ -164,3 +165,18 @@ def test_the_recipe_settings_refuse_what_they_cannot_use():
             TrainSettings(collision_reward=bad)
     with pytest.raises(Exception, match='collision_reward'):
         ScarabNavEnv('circuit', collision_reward=float('-inf'))
+
+
+def test_centred_pseudo_rewards_keep_their_differences_and_lose_their_mean():
+    policy = build_policy('ac_ar', SMALL, 3, seed=0)
+    rollout, _ = Trainer(walk(), policy, A2CConfig(rollout_steps=6), seed=0).collect()
+    features = policy.unroll(rollout.scans, rollout.initial_state,
+                             rollout.episode_starts).features[:-1]
+    plain, _, _ = _auxiliary_terms(policy, rollout, features, A2CConfig())
+    centred, _, _ = _auxiliary_terms(policy, rollout, features,
+                                     A2CConfig(centre_pseudo_rewards=True))
+    valid = rollout.next_valid
+    assert bool((plain[valid] > 0).all())  # the paper's pseudo-rewards: a bonus on every step
+    assert float(centred[valid].mean()) == pytest.approx(0.0, abs=1e-6)
+    torch.testing.assert_close(centred[valid], plain[valid] - plain[valid].mean())
+    assert bool((centred[~valid] == 0).all())

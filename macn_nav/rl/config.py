@@ -92,6 +92,15 @@ class A2CConfig:
     ``L_RP`` ~ 125,000 and drives the shared encoder, and ``r_RP`` is then 1.5 everywhere.
     """
 
+    centre_pseudo_rewards: bool = False
+    """
+    Subtract the rollout's mean ``r_SP + r_RP`` (over the transitions with a known
+    ``s_{t+1}``) from every transition's (not in the paper). The paper's pseudo-rewards are
+    never negative (a bounded loss, or 1.5), so in an episodic task they are a bonus for every
+    step alive, which makes staying alive worth more against an episode-ending goal; centred,
+    they still rank surprising transitions above familiar ones but add no survival bonus.
+    """
+
     trace_decay: float = 1.0
     """
     ``lambda`` of the lambda-returns (GAE) used as ``V_t^targ`` (not in the paper, whose

@@ -8,7 +8,8 @@ For a rollout of ``T x B`` transitions the update
    the trained reward ``r_t + r_SP + r_RP`` (pseudo-rewards bounded by ``eta``, no gradient;
    paper §II.B, eq. (14) prints ``r_t + r_SP + r_AP``, but its text gives AP no pseudo-reward:
    the second term is the reward-prediction one of eq. (12), which the paper also calls
-   ``r_SP``); with ``state_prediction_per_feature`` ``L_SP`` is the mean over the features
+   ``r_SP``), centred on the rollout's mean with ``centre_pseudo_rewards``; with
+   ``state_prediction_per_feature`` ``L_SP`` is the mean over the features
    instead of the sum, and with ``reward_prediction_scaled`` RP predicts
    ``reward_scale * r_t`` (both not in the paper, see :class:`A2CConfig`);
 3. computes the n-step returns ``V_t^targ`` of the trained reward times ``reward_scale``
@@ -185,7 +186,10 @@ def _auxiliary_terms(policy: MACNPolicy, rollout: Rollout, features: torch.Tenso
         'mean_state_pseudo_reward': _number(state_reward.mean()),
         'mean_reward_pseudo_reward': _number(reward_reward.mean()),
     }
-    return (state_reward + reward_reward).view(steps, envs), weighted, figures
+    pseudo_rewards = state_reward + reward_reward
+    if config.centre_pseudo_rewards:
+        pseudo_rewards = (pseudo_rewards - _masked_mean(pseudo_rewards, valid)) * valid
+    return pseudo_rewards.view(steps, envs), weighted, figures
 
 
 def _targets(rollout: Rollout, pseudo_rewards: torch.Tensor, values: torch.Tensor,
