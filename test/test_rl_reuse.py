@@ -40,7 +40,7 @@ def test_the_clipped_surrogate_has_a2cs_gradient_at_the_collecting_policy():
     logits = torch.randn(5, 3, 4, requires_grad=True)
     values = torch.randn(5, 3, requires_grad=True)
     actions = torch.randint(0, 4, (5, 3))
-    targets = _Targets(torch.zeros(5, 3), torch.randn(5, 3), torch.randn(5, 3))
+    targets = _Targets(torch.randn(5, 3), torch.randn(5, 3))
     config = A2CConfig()
     behaviour = torch.log_softmax(logits, -1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
     plain = _actor_critic_terms(logits, values, actions, targets, config)
@@ -54,7 +54,7 @@ def test_the_clipped_surrogate_has_a2cs_gradient_at_the_collecting_policy():
 def test_the_surrogate_stops_pushing_once_the_ratio_leaves_the_clip_range():
     logits = torch.zeros(1, 1, 2, requires_grad=True)
     actions = torch.zeros(1, 1, dtype=torch.int64)
-    targets = _Targets(torch.zeros(1, 1), torch.zeros(1, 1), torch.ones(1, 1))  # A > 0
+    targets = _Targets(torch.zeros(1, 1), torch.ones(1, 1))  # A > 0
     far_below = torch.log(torch.tensor([[0.5 / 1.5]]))  # pi / pi_old = 1.5 > 1 + 0.2
     loss = _actor_critic_terms(logits, torch.zeros(1, 1), actions, targets, A2CConfig(),
                                far_below)[0]

@@ -140,9 +140,6 @@ def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 class _Targets(NamedTuple):
     """What one rollout's update trains towards, computed once, without gradient."""
 
-    rewards: torch.Tensor
-    """Trained rewards ``r_t + r_SP + r_RP``, ``(T, B)`` (unscaled)."""
-
     returns: torch.Tensor
     """``V_t^targ`` ``(T, B)``, in the critic's (scaled) units."""
 
@@ -203,7 +200,7 @@ def _targets(rollout: Rollout, pseudo_rewards: torch.Tensor, values: torch.Tenso
     advantages = returns - values
     if config.normalize_advantages and advantages.numel() > 1:
         advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    return _Targets(rewards, returns, advantages)
+    return _Targets(returns, advantages)
 
 
 def _actor_critic_terms(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor,
@@ -229,6 +226,12 @@ def _actor_critic_terms(logits: torch.Tensor, values: torch.Tensor, actions: tor
                                  clipped * targets.advantages).mean()
     value_loss = (values - targets.returns).pow(2).mean()
     return policy_loss, value_loss, entropy
+
+
+def _weighted_sum(policy_loss, value_loss, entropy, auxiliary_loss, config: A2CConfig):
+    """``L_AC + lambda_SP L_SP + lambda_RP L_RP + lambda_AP L_AP`` (step 4)."""
+    return (policy_loss + config.value_coefficient * value_loss
+            - config.entropy_coefficient * entropy + auxiliary_loss)
 
 
 def _imitation_term(rollout: Rollout, logits: torch.Tensor, config: A2CConfig, figures: dict):
@@ -297,8 +300,7 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
     targets = _targets(rollout, pseudo_rewards, values, unroll.values[-1], config)
     policy_loss, value_loss, entropy = _actor_critic_terms(logits, values, rollout.actions,
                                                            targets, config)
-    total_loss = (policy_loss + config.value_coefficient * value_loss
-                  - config.entropy_coefficient * entropy + auxiliary_loss
+    total_loss = (_weighted_sum(policy_loss, value_loss, entropy, auxiliary_loss, config)
                   + _imitation_term(rollout, logits, config, figures)
                   + _anchor_term(logits, anchor_logits, config, figures))
     reason, grad_norm = _guarded_step(policy, optimizer, total_loss, config)
@@ -350,8 +352,8 @@ def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout
                                                                unroll.features[:-1], config)
             policy_loss, value_loss, entropy = _actor_critic_terms(
                 logits, values, part.actions, part_targets, config, behaviour[:, group])
-            total_loss = (policy_loss + config.value_coefficient * value_loss
-                          - config.entropy_coefficient * entropy + auxiliary_loss
+            total_loss = (_weighted_sum(policy_loss, value_loss, entropy, auxiliary_loss,
+                                        config)
                           + _imitation_term(part, logits, config, step_figures)
                           + _anchor_term(logits, None if anchor_logits is None
                                          else anchor_logits[:, group], config, step_figures))
