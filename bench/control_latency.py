@@ -7,6 +7,10 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
 2. Jitter (``control_mode: timer``, 10 Hz): scans at 10 Hz for ``--periods`` control periods;
    the deviation of each ``cmd_vel`` inter-arrival time from 100 ms, p50 / p99 / max.
 3. Inference share: the node's own ``inference_ms_p50`` (``/diagnostics``) over the period.
+4. With ``--learner-episodes N``, both measured again on the same policy process while a
+   ``learner_node`` learns ``N`` queued episodes of ``--learner-steps`` steps (its resumed
+   queue, so it updates from its start to its end, as when updates lag behind the robot), and
+   the learner's wall time per episode (its ``episodes.jsonl``); keys ``*_learning``.
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -17,6 +21,7 @@ import json
 import os
 from pathlib import Path
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -46,7 +51,7 @@ def start_policy(domain, checkpoint, mode):
     return node
 
 
-def measure_latency(probe, spec, count, rate, rng):
+def measure_latency(probe, spec, count, rate, rng, first_ns=10 ** 18):
     from macn_nav.events import Decision, DECISION_TOPIC
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import LaserScan
@@ -62,7 +67,7 @@ def measure_latency(probe, spec, count, rate, rng):
     probe.spin_until(lambda: publisher.get_subscription_count() > 0, timeout=20.0)
     sent = {}
     for index in range(count + 20):
-        stamp_ns = 10 ** 18 + index * 10 ** 6
+        stamp_ns = first_ns + index * 10 ** 6
         scan = scan_message(spec, stamp_ns, rng)
         sent_at = time.perf_counter()
         publisher.publish(scan)
@@ -103,10 +108,61 @@ def measure_jitter(probe, spec, periods, rng):
     return np.abs(gaps - 100.0), np.array(inference[1:] or inference)
 
 
+def start_learning(domain, checkpoint, episodes, steps, directory, rng):
+    """Start a ``learner_node`` with ``episodes`` queued; returns it once it is learning."""
+    from macn_nav.finetune.config import episode_rewards, LearnerConfig
+    from macn_nav.finetune.episodes import EpisodeData
+    from macn_nav.finetune.store import LearnerStore
+    from macn_nav.finetune.tuner import FineTuner
+    from macn_nav.weights import default_checkpoint
+    checkpoint = checkpoint or str(default_checkpoint('circuit'))
+    tuner = FineTuner(LearnerStore(directory), LearnerConfig(), checkpoint)
+    for index in range(episodes):
+        outcome = ('goal', 'collision')[index % 2]
+        tuner.enqueue(EpisodeData(
+            tuner.version, outcome, rng.random((steps, 100), dtype=np.float32), None,
+            rng.integers(0, tuner.policy.action_count, steps), np.zeros((steps, 2), np.int64),
+            episode_rewards(steps, outcome, LearnerConfig()), None))
+    learner = NodeProcess([sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
+                           '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}'],
+                          domain, name='learner_node')
+    learner.wait_for_line('learning from an episode', timeout=120.0)
+    return learner
+
+
+def learned_seconds(directory):
+    """Learning wall times (s) of the episodes in the learner's ``episodes.jsonl``."""
+    log = Path(directory) / 'episodes.jsonl'
+    lines = log.read_text().splitlines() if log.exists() else []
+    return np.array([json.loads(line)['learn_seconds'] for line in lines])
+
+
 def percentiles(values):
     return {'p50': round(float(np.percentile(values, 50)), 3),
             'p99': round(float(np.percentile(values, 99)), 3),
             'max': round(float(values.max()), 3)}
+
+
+def measure(probe, spec, args, rng, mode, phase, results):
+    """Measure ``mode`` (latency or jitter) into ``results`` under keys ending in ``phase``."""
+    during = ' while learning' if phase else ''
+    if mode == 'scan':
+        # Later stamps while learning: the policy decides on each scan once.
+        latency, lost = measure_latency(probe, spec, args.scans, args.scan_rate, rng,
+                                        2 * 10 ** 18 if phase else 10 ** 18)
+        results[f'latency_ms{phase}'] = percentiles(latency)
+        results[f'scans{phase}'], results[f'lost{phase}'] = len(latency), lost
+        print(f'scan -> decision latency{during} over {len(latency)} scans at '
+              f'{args.scan_rate:g} Hz: {results[f"latency_ms{phase}"]} ms; lost {lost}')
+    else:
+        jitter, inference = measure_jitter(probe, spec, args.periods, rng)
+        results[f'period_jitter_ms{phase}'] = percentiles(jitter)
+        share = float(np.median(inference)) / 100.0 if inference.size else float('nan')
+        results[f'inference_ms_p50{phase}'] = round(float(np.median(inference)), 3)
+        results[f'inference_share_of_period{phase}'] = round(share, 4)
+        print(f'cmd_vel period jitter{during} over {jitter.size} periods: '
+              f'{results[f"period_jitter_ms{phase}"]} ms; inference p50 '
+              f'{results[f"inference_ms_p50{phase}"]} ms = {share:.2%} of the 100 ms period')
 
 
 def main():
@@ -116,6 +172,9 @@ def main():
     parser.add_argument('--scan-rate', type=float, default=50.0)
     parser.add_argument('--periods', type=int, default=300)
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--learner-episodes', type=int, default=0,
+                        help='measure again while learner_node learns this many episodes')
+    parser.add_argument('--learner-steps', type=int, default=250, help='steps per episode')
     args = parser.parse_args()
     from macn_nav.scan import ScanSpec
     spec, rng = ScanSpec(), np.random.default_rng(args.seed)
@@ -123,28 +182,31 @@ def main():
     lease = DomainLease()
     os.environ['ROS_DOMAIN_ID'] = str(lease.domain_id)
     results = {'benchmark': 'control_latency', 'seed': args.seed}
+    work = Path(tempfile.mkdtemp(prefix='control_latency_'))
+    phases = ('', '_learning') if args.learner_episodes else ('',)
     for mode in ('scan', 'timer'):
         policy = start_policy(lease.domain_id, args.checkpoint, mode)
         probe = RosNode(lease.domain_id, name=f'latency_probe_{mode}')
+        learner = None
         try:
-            if mode == 'scan':
-                latency, lost = measure_latency(probe, spec, args.scans, args.scan_rate, rng)
-                results['latency_ms'] = percentiles(latency)
-                results['scans'], results['lost'] = len(latency), lost
-                print(f'scan -> decision latency over {len(latency)} scans at '
-                      f'{args.scan_rate:g} Hz: {results["latency_ms"]} ms; lost {lost}')
-            else:
-                jitter, inference = measure_jitter(probe, spec, args.periods, rng)
-                results['period_jitter_ms'] = percentiles(jitter)
-                share = float(np.median(inference)) / 100.0 if inference.size else float('nan')
-                results['inference_ms_p50'] = round(float(np.median(inference)), 3)
-                results['inference_share_of_period'] = round(share, 4)
-                print(f'cmd_vel period jitter over {jitter.size} periods: '
-                      f'{results["period_jitter_ms"]} ms; inference p50 '
-                      f'{results["inference_ms_p50"]} ms = {share:.2%} of the 100 ms period')
+            for phase in phases:
+                if phase:
+                    learner = start_learning(lease.domain_id, args.checkpoint,
+                                             args.learner_episodes, args.learner_steps,
+                                             work / mode, rng)
+                measure(probe, spec, args, rng, mode, phase, results)
+                if learner is not None:
+                    done = learned_seconds(work / mode)
+                    results[f'learner_busy_{mode}'] = bool(done.size < args.learner_episodes)
         finally:
+            if learner is not None:
+                learner.stop()
             probe.close()
             policy.stop()
+    seconds = np.concatenate([learned_seconds(work / mode) for mode in ('scan', 'timer')])
+    if seconds.size:
+        results['learn_seconds_per_episode'] = percentiles(seconds)
+        results['learner_steps_per_episode'] = args.learner_steps
     print(json.dumps(results))
 
 
