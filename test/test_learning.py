@@ -69,7 +69,10 @@ def assembler(versions=('sim-v1',)):
 
 def test_rewards_follow_the_paper_and_the_simulator():
     assert episode_rewards(3, 'goal', CONFIG).tolist() == [1.0, 1.0, 51.0]
-    assert episode_rewards(3, 'collision', CONFIG).tolist() == [1.0, 1.0, 0.0]
+    # The crash step pays the training recipe's collision reward (-100, as the simulator pays
+    # with params/train_circuit.yaml), the learner's default since it follows the weights.
+    assert CONFIG.collision_reward == -100.0
+    assert episode_rewards(3, 'collision', CONFIG).tolist() == [1.0, 1.0, -100.0]
     assert episode_rewards(3, 'timeout', CONFIG).tolist() == [1.0, 1.0, 1.0]
     with pytest.raises(LearningError, match='outcome'):
         episode_rewards(3, 'start', CONFIG)
