@@ -132,9 +132,8 @@ def start_learning(domain, checkpoint, episodes, steps, directory, rng):
 
 def learned_seconds(directory):
     """Learning wall times (s) of the episodes in the learner's ``episodes.jsonl``."""
-    log = Path(directory) / 'episodes.jsonl'
-    lines = log.read_text().splitlines() if log.exists() else []
-    return np.array([json.loads(line)['learn_seconds'] for line in lines])
+    from macn_nav.finetune.store import LearnerStore
+    return np.array([line['learn_seconds'] for line in LearnerStore(directory).read_log()])
 
 
 def percentiles(values):

@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 from macn_nav.bringup import node_commands, run_episodes, start, stop
 from macn_nav.checkpoint import load_training_state
+from macn_nav.finetune.store import LearnerStore
 from macn_nav.weights import default_checkpoint
 import numpy as np
 from sim_bridge.worlds import get_world
@@ -117,7 +118,6 @@ def play_in_process(args, checkpoint, finetune, work_dir):
     from macn_nav.finetune.config import episode_rewards
     from macn_nav.finetune.episodes import EpisodeData
     from macn_nav.finetune.parameters import build_settings
-    from macn_nav.finetune.store import LearnerStore
     from macn_nav.finetune.tuner import FineTuner
     from macn_nav.nodes.learner_node import SETTINGS
     from sim_bridge.env import VectorScarabEnv
@@ -204,7 +204,7 @@ def windows(results):
 def learner_figures(directory):
     """Read the learner's persisted counters and its learning wall time per episode (s)."""
     counters = load_training_state(directory / 'learner_state.safetensors').counters
-    lines = [json.loads(line) for line in (directory / 'episodes.jsonl').read_text().splitlines()]
+    lines = LearnerStore(directory).read_log()
     seconds = [line['learn_seconds'] for line in lines]
     rollbacks = [index + 1 for index, line in enumerate(lines) if 'rolling back' in line['note']]
     return {'counters': counters, 'rollback_episodes': rollbacks,

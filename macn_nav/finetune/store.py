@@ -85,3 +85,9 @@ class LearnerStore:
                            'scan_stamps': episode.stamps.tolist()})
         with open(self.log, 'a') as log:
             log.write(line + '\n')
+
+    def read_log(self) -> List[dict]:
+        """Read ``episodes.jsonl``, one dict per line :meth:`append_log` wrote; [] before any."""
+        if not self.log.exists():
+            return []
+        return [json.loads(line) for line in self.log.read_text().splitlines()]
