@@ -171,7 +171,7 @@ def test_centred_pseudo_rewards_keep_their_differences_and_lose_their_mean():
     policy = build_policy('ac_ar', SMALL, 3, seed=0)
     rollout, _ = Trainer(walk(), policy, A2CConfig(rollout_steps=6), seed=0).collect()
     features = policy.unroll(rollout.scans, rollout.initial_state,
-                             rollout.episode_starts).features[:-1]
+                             rollout.episode_starts).features
     plain, _, _ = _auxiliary_terms(policy, rollout, features, A2CConfig())
     centred, _, _ = _auxiliary_terms(policy, rollout, features,
                                      A2CConfig(centre_pseudo_rewards=True))

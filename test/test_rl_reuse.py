@@ -62,6 +62,17 @@ def test_the_surrogate_stops_pushing_once_the_ratio_leaves_the_clip_range():
     assert torch.autograd.grad(loss, logits)[0].abs().max() == 0.0
 
 
+@pytest.mark.parametrize('target_kl, expected_steps', [(0.0, 3), (1e-12, 1), (1e6, 3)])
+def test_target_kl_stops_the_passes_once_the_policy_has_moved(target_kl, expected_steps):
+    policy, rollout = collected()
+    config = A2CConfig(rollout_steps=6, epochs=3, target_kl=target_kl)
+    optimizer = make_optimizer(policy, config)
+    stats = a2c_update(policy, optimizer, rollout, config)
+    # The first step always runs (pi = pi_old); after it any change exceeds 1.5e-12.
+    assert stats.applied and stats.reuse_steps == expected_steps
+    assert adam_steps(optimizer) == expected_steps
+
+
 def test_a_non_finite_step_undoes_the_whole_update():
     policy, rollout = collected()
     config = A2CConfig(rollout_steps=6, epochs=3)
@@ -109,7 +120,7 @@ def test_a_sub_rollout_holds_the_chosen_environments_and_their_state():
 
 @pytest.mark.parametrize('settings', [{'epochs': 0}, {'minibatches': 1.5},
                                       {'epochs': True}, {'clip_range': 0.0},
-                                      {'trace_decay': 1.5}])
+                                      {'trace_decay': 1.5}, {'target_kl': -0.01}])
 def test_reuse_settings_out_of_range_are_refused(settings):
     with pytest.raises(RLError):
         A2CConfig(**settings)

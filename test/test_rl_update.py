@@ -5,6 +5,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from macn_nav.model import build_policy, ModelConfig
 from macn_nav.rl import (a2c_update, A2CConfig, make_optimizer, RLError, RolloutStorage,
                          Trainer)
+from macn_nav.rl.update import _next_features
 import numpy as np
 import pytest
 import torch
@@ -63,6 +64,19 @@ def test_gymnasium_final_observations_feed_the_auxiliary_tasks():
     torch.testing.assert_close(rollout.next_scans[EPISODE], rollout.scans[EPISODE + 1])
     rewards = rollout.rewards[:EPISODE].sum(0).tolist()
     assert sorted(rewards) == sorted(episode.total_reward for episode in episodes)
+
+
+def test_next_states_reuse_the_unrolls_encodings_and_encode_only_final_scans():
+    policy = build_policy('ma_ac_ar', SMALL, 3, seed=0)
+    rollout, _ = Trainer(vector_env(), policy, CONFIG, seed=0).collect()
+    features = policy.unroll(rollout.scans, rollout.initial_state,
+                             rollout.episode_starts).features
+    reused = _next_features(policy, rollout, features)
+    encoded = policy.encode(rollout.next_scans.flatten(0, 1)).view_as(reused)
+    torch.testing.assert_close(reused, encoded, rtol=0, atol=1e-6)
+    # The episode's last step has a final scan of its own, not the next episode's first.
+    assert not torch.allclose(reused[EPISODE - 1], features[EPISODE])
+    torch.testing.assert_close(reused[EPISODE], features[EPISODE + 1], rtol=0, atol=0)
 
 
 def test_next_step_autoreset_environments_are_refused():

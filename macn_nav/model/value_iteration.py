@@ -67,5 +67,7 @@ class ValueIteration(nn.Module):
         for _ in range(self.iterations):
             expected = functional.conv2d(values, weights, padding=size // 2, groups=count)
             q_values = reward + expected.view(count, actions, height, width)
-            values = q_values.amax(dim=1).view(1, count, height, width)
+            # max, not amax: the same values, and its backward is a scatter to the argmax
+            # where amax's compares every action with the maximum (a tenth of the VI's time).
+            values = q_values.max(dim=1).values.view(1, count, height, width)
         return ValueMaps(values.view(count, 1, height, width), q_values)

@@ -127,6 +127,15 @@ class A2CConfig:
     rollout is reused (PPO's 0.2); unused with one step per rollout. Must be > 0.
     """
 
+    target_kl: float = 0.0
+    """
+    Early stop of a reused rollout (not in the paper; SB3's PPO ``target_kl``): before each
+    step after the first, when the estimate ``E_t[(rho_t - 1) - log rho_t]`` of
+    ``KL(pi_old || pi)`` on the step's minibatch exceeds ``1.5 * target_kl``, the remaining
+    passes are skipped, so one noisy rollout cannot carry the policy far. 0, the default, never
+    stops; unused with one step per rollout.
+    """
+
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (not given in the paper; the usual A2C value)."""
 

@@ -38,7 +38,8 @@ With ``epochs`` or ``minibatches`` above 1 (not in the paper) steps 1–3 run on
 gradient and the rollout is then reused: ``epochs`` passes, each over ``minibatches`` groups of
 whole env sequences, each group one step 4–5 with the policy term replaced by PPO's clipped
 surrogate against the collecting policy (Schulman et al. 2017), so that more than one step can
-be taken per collected sample without leaving its neighbourhood.
+be taken per collected sample without leaving its neighbourhood; with ``target_kl`` the passes
+stop early once the policy has moved that far from the collecting one.
 """
 
 import copy
@@ -106,6 +107,9 @@ class UpdateStats:
     anchor_kl: Optional[float] = None
     """``E_t[KL(pi_anchor || pi)]`` before the step; None without an anchor term."""
 
+    reuse_steps: Optional[int] = None
+    """Gradient steps a reused rollout took (fewer than planned after a ``target_kl`` stop)."""
+
 
 def make_optimizer(policy: MACNPolicy, config: A2CConfig) -> torch.optim.Adam:
     """Adam over all policy parameters (paper: Adam, learning rate 1e-4)."""
@@ -152,16 +156,17 @@ def _auxiliary_terms(policy: MACNPolicy, rollout: Rollout, features: torch.Tenso
     """
     ``(pseudo-rewards (T, B), lambda-weighted auxiliary loss, their figures)`` (step 2).
 
-    All zero and empty for variants without AR heads; the pseudo-rewards carry no gradient.
+    ``features``: the unroll's ``phi(s_t)`` for all ``T + 1`` scans. All zero and empty for
+    variants without AR heads; the pseudo-rewards carry no gradient.
     """
     steps, envs = rollout.actions.shape
     if policy.auxiliary is None:
         return torch.zeros(steps, envs), torch.zeros(()), {}
     valid = rollout.next_valid.flatten().to(torch.float32)
-    next_features = policy.encode(rollout.next_scans.flatten(0, 1))
+    next_features = _next_features(policy, rollout, features).flatten(0, 1)
     predicted_rewards = rollout.rewards.flatten() * (config.reward_scale
                                                      if config.reward_prediction_scaled else 1.0)
-    losses = policy.auxiliary(features.flatten(0, 1), rollout.actions.flatten(),
+    losses = policy.auxiliary(features[:-1].flatten(0, 1), rollout.actions.flatten(),
                               next_features, predicted_rewards)
     if config.state_prediction_per_feature:
         losses = losses._replace(
@@ -189,6 +194,23 @@ def _auxiliary_terms(policy: MACNPolicy, rollout: Rollout, features: torch.Tenso
     return pseudo_rewards.view(steps, envs), weighted, figures
 
 
+def _next_features(policy: MACNPolicy, rollout: Rollout, features: torch.Tensor):
+    """
+    ``phi(s_{t+1})`` ``(T, B, F)`` from the unroll's ``features`` ``(T + 1, B, F)``.
+
+    Wherever ``next_scans[t]`` is ``scans[t + 1]`` (every step but an episode's last, whose
+    ``scans[t + 1]`` starts the next one) that scan's encoding is already in ``features``; the
+    encoder runs again only on the others.
+    """
+    following = features[1:]
+    fresh = ~(rollout.next_scans == rollout.scans[1:]).all(dim=-1)
+    if not bool(fresh.any()):
+        return following
+    following = following.clone()
+    following[fresh] = policy.encode(rollout.next_scans[fresh])
+    return following
+
+
 def _targets(rollout: Rollout, pseudo_rewards: torch.Tensor, values: torch.Tensor,
              bootstrap: torch.Tensor, config: A2CConfig) -> _Targets:
     """Step 3: returns and advantages of the trained reward, from the critic's ``values``."""
@@ -203,6 +225,11 @@ def _targets(rollout: Rollout, pseudo_rewards: torch.Tensor, values: torch.Tenso
     return _Targets(returns, advantages)
 
 
+def _chosen(log_probabilities: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """``log pi(a_t | s_t)`` ``(T, B)`` from log-probabilities ``(T, B, actions)``."""
+    return log_probabilities.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+
 def _actor_critic_terms(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor,
                         targets: _Targets, config: A2CConfig,
                         behaviour: Optional[torch.Tensor] = None):
@@ -215,7 +242,7 @@ def _actor_critic_terms(logits: torch.Tensor, values: torch.Tensor, actions: tor
     (Schulman et al. 2017, eq. (7)), which equals A2C's gradient at ``rho_t = 1``.
     """
     log_probabilities = functional.log_softmax(logits, dim=-1)
-    chosen = log_probabilities.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    chosen = _chosen(log_probabilities, actions)
     entropy = -(log_probabilities.exp() * log_probabilities).sum(dim=-1).mean()
     if behaviour is None:
         policy_loss = -(chosen * targets.advantages).mean()
@@ -295,8 +322,8 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
     optimizer.zero_grad(set_to_none=True)
     unroll = policy.unroll(rollout.scans, rollout.initial_state, rollout.episode_starts)
     logits, values = unroll.logits[:-1], unroll.values[:-1]
-    pseudo_rewards, auxiliary_loss, figures = _auxiliary_terms(
-        policy, rollout, unroll.features[:-1], config)
+    pseudo_rewards, auxiliary_loss, figures = _auxiliary_terms(policy, rollout,
+                                                               unroll.features, config)
     targets = _targets(rollout, pseudo_rewards, values, unroll.values[-1], config)
     policy_loss, value_loss, entropy = _actor_critic_terms(logits, values, rollout.actions,
                                                            targets, config)
@@ -329,47 +356,63 @@ def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout
     policy.train()
     with torch.no_grad():
         unroll = policy.unroll(rollout.scans, rollout.initial_state, rollout.episode_starts)
-        pseudo_rewards, _, figures = _auxiliary_terms(policy, rollout, unroll.features[:-1],
+        pseudo_rewards, _, figures = _auxiliary_terms(policy, rollout, unroll.features,
                                                       config)
         targets = _targets(rollout, pseudo_rewards, unroll.values[:-1], unroll.values[-1],
                            config)
-        behaviour = functional.log_softmax(unroll.logits[:-1], dim=-1).gather(
-            -1, rollout.actions.unsqueeze(-1)).squeeze(-1)
+        behaviour = _chosen(functional.log_softmax(unroll.logits[:-1], dim=-1),
+                            rollout.actions)
         _imitation_term(rollout, unroll.logits[:-1], config, figures)
         _anchor_term(unroll.logits[:-1], anchor_logits, config, figures)
     saved = (copy.deepcopy(policy.state_dict()), copy.deepcopy(optimizer.state_dict()))
     sums = {'total': 0.0, 'policy': 0.0, 'value': 0.0, 'entropy': 0.0}
     largest_norm, steps = 0.0, 0
-    for _ in range(config.epochs):
-        order = torch.randperm(envs, generator=generator)
-        for group in order.view(config.minibatches, -1):
-            part = rollout.envs(group)
-            part_targets = _Targets(*(field[:, group] for field in targets))
-            optimizer.zero_grad(set_to_none=True)
-            unroll = policy.unroll(part.scans, part.initial_state, part.episode_starts)
-            logits, values = unroll.logits[:-1], unroll.values[:-1]
-            _, auxiliary_loss, step_figures = _auxiliary_terms(policy, part,
-                                                               unroll.features[:-1], config)
-            policy_loss, value_loss, entropy = _actor_critic_terms(
-                logits, values, part.actions, part_targets, config, behaviour[:, group])
-            total_loss = (_weighted_sum(policy_loss, value_loss, entropy, auxiliary_loss,
-                                        config)
-                          + _imitation_term(part, logits, config, step_figures)
-                          + _anchor_term(logits, None if anchor_logits is None
-                                         else anchor_logits[:, group], config, step_figures))
-            reason, grad_norm = _guarded_step(policy, optimizer, total_loss, config)
-            if reason is not None:
-                policy.load_state_dict(saved[0])
-                optimizer.load_state_dict(saved[1])
-                return UpdateStats(False, f'{reason} (pass step {steps + 1}; the whole '
-                                   'update undone)', _number(total_loss),
-                                   _number(policy_loss), _number(value_loss),
-                                   _number(entropy), grad_norm,
-                                   _number(targets.returns.mean()), **figures)
-            for key, value in (('total', total_loss), ('policy', policy_loss),
-                               ('value', value_loss), ('entropy', entropy)):
-                sums[key] += _number(value)
-            largest_norm, steps = max(largest_norm, grad_norm), steps + 1
+    for group in _reuse_groups(envs, config, generator):
+        part = rollout.envs(group)
+        part_targets = _Targets(*(field[:, group] for field in targets))
+        optimizer.zero_grad(set_to_none=True)
+        unroll = policy.unroll(part.scans, part.initial_state, part.episode_starts)
+        logits, values = unroll.logits[:-1], unroll.values[:-1]
+        if steps and _past_target_kl(logits, part.actions, behaviour[:, group], config):
+            break
+        _, auxiliary_loss, step_figures = _auxiliary_terms(policy, part, unroll.features,
+                                                           config)
+        policy_loss, value_loss, entropy = _actor_critic_terms(
+            logits, values, part.actions, part_targets, config, behaviour[:, group])
+        total_loss = (_weighted_sum(policy_loss, value_loss, entropy, auxiliary_loss,
+                                    config)
+                      + _imitation_term(part, logits, config, step_figures)
+                      + _anchor_term(logits, None if anchor_logits is None
+                                     else anchor_logits[:, group], config, step_figures))
+        reason, grad_norm = _guarded_step(policy, optimizer, total_loss, config)
+        if reason is not None:
+            policy.load_state_dict(saved[0])
+            optimizer.load_state_dict(saved[1])
+            return UpdateStats(False, f'{reason} (pass step {steps + 1}; the whole '
+                               'update undone)', _number(total_loss),
+                               _number(policy_loss), _number(value_loss),
+                               _number(entropy), grad_norm,
+                               _number(targets.returns.mean()), **figures)
+        for key, value in (('total', total_loss), ('policy', policy_loss),
+                           ('value', value_loss), ('entropy', entropy)):
+            sums[key] += _number(value)
+        largest_norm, steps = max(largest_norm, grad_norm), steps + 1
     return UpdateStats(True, None, sums['total'] / steps, sums['policy'] / steps,
                        sums['value'] / steps, sums['entropy'] / steps, largest_norm,
-                       _number(targets.returns.mean()), **figures)
+                       _number(targets.returns.mean()), reuse_steps=steps, **figures)
+
+
+def _reuse_groups(envs: int, config: A2CConfig, generator: Optional[torch.Generator]):
+    """Yield the env indices of each step of a reuse: ``epochs`` shuffles in ``minibatches``."""
+    for _ in range(config.epochs):
+        yield from torch.randperm(envs, generator=generator).view(config.minibatches, -1)
+
+
+def _past_target_kl(logits: torch.Tensor, actions: torch.Tensor, behaviour: torch.Tensor,
+                    config: A2CConfig) -> bool:
+    """Whether ``E_t[(rho_t - 1) - log rho_t]`` on these steps exceeds ``1.5 * target_kl``."""
+    if config.target_kl <= 0.0:
+        return False
+    with torch.no_grad():
+        log_ratio = _chosen(functional.log_softmax(logits, dim=-1), actions) - behaviour
+        return _number((log_ratio.exp() - 1.0 - log_ratio).mean()) > 1.5 * config.target_kl
