@@ -31,6 +31,7 @@ learner_node:
     epochs: 1                   # passes over each rollout; > 1 reuses it, clipped (not in the paper), [1, 100]
     anchor_coefficient: 0.0     # weight of KL(last good weights || new) per step; 0 = off (not in the paper), [0, 1e3]
     clip_range: 0.2             # epsilon of the clipped ratio when reused (PPO's 0.2), [1e-3, 10]
+    target_kl: 0.0              # stop a reused rollout's passes past 1.5x this KL to the collecting policy; 0 = off (not in the paper), [0, 10]
     normalize_advantages: true            # standardise A_t per rollout (not in the paper; as trained)
     state_prediction_per_feature: true    # L_SP as a mean over features (not in the paper; as trained)
     reward_prediction_scaled: true        # RP predicts the scaled reward (not in the paper; as trained)

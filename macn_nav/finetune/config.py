@@ -55,7 +55,7 @@ A2C_RANGES = {
     'state_prediction_bound': (0.0, 1e6), 'reward_prediction_bound': (0.0, 1e6),
     'reward_scale': (1e-6, 1e3), 'learning_rate': (1e-7, 1.0), 'max_grad_norm': (1e-3, 100.0),
     'trace_decay': (0.0, 1.0), 'epochs': (1, 100), 'clip_range': (1e-3, 10.0),
-    'anchor_coefficient': (0.0, 1e3)}
+    'anchor_coefficient': (0.0, 1e3), 'target_kl': (0.0, 10.0)}
 """Ranges of the A2C parameters (``A2CConfig`` itself refuses only what no update can use)."""
 
 

@@ -14,8 +14,9 @@ eq. (15), with ``R(s, a) = R_bar(s)`` (:mod:`macn_nav.model.value_iteration`).
 
 The recurrent state (:class:`LSTMState` or :class:`DNCState`) is reset wherever
 ``episode_start`` is true, *before* the step consumes the scan. ``act`` is the inference path
-(no autograd; used by the ROS node at batch 1 and by rollout collection), ``unroll`` the
-training path that recomputes ``T`` steps from a saved state (used by the update).
+(no autograd; used by the ROS node at batch 1 and by rollout collection; its step runs as a
+TorchScript trace of the same ops, :mod:`macn_nav.model.traced`), ``unroll`` the training
+path that recomputes ``T`` steps from a saved state (used by the update).
 """
 
 import math
@@ -25,6 +26,7 @@ from macn_nav.model.auxiliary import AuxiliaryHeads
 from macn_nav.model.config import ModelConfig, ModelError, Variant
 from macn_nav.model.encoder import ScanEncoder
 from macn_nav.model.memory import DNC, DNCState, LSTMState
+from macn_nav.model.traced import traced_step
 from macn_nav.model.value_iteration import ValueIteration
 import numpy as np
 import torch
@@ -213,11 +215,9 @@ class MACNPolicy(nn.Module):
         if not isinstance(state, self.state_type) or state_batch_size(state) != batch:
             raise ModelError(f'state must be a {self.state_type.__name__} for batch {batch}')
         with torch.inference_mode():
-            _, inputs = self.perceive(scans)
-            output, state = self._core_step(
-                inputs, state, torch.from_numpy(starts.copy()) if starts.any() else None)
-            logits, values = self._heads(output)
-            probabilities = functional.softmax(logits, dim=-1)
+            if starts.any():
+                state = reset_state(state, torch.from_numpy(starts.copy()))
+            probabilities, values, state = traced_step(self, scans, state)
             if greedy:
                 actions = probabilities.argmax(dim=-1)
             else:
