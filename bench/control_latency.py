@@ -6,7 +6,9 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    and its ``cmd_vel`` go out together), p50 / p99 / max.
 2. Jitter (``control_mode: timer``, 10 Hz): scans at 10 Hz for ``--periods`` control periods;
    the deviation of each ``cmd_vel`` inter-arrival time from 100 ms, p50 / p99 / max.
-3. Inference share: the node's own ``inference_ms_p50`` (``/diagnostics``) over the period.
+3. Where the time goes: the node's own per-stage medians from ``/diagnostics`` (adapter,
+   inference, publish; :data:`macn_nav.nodes.policy_loop.STAGES`), the rest of the median
+   latency being DDS, (de)serialisation and the executor; and inference's share of the period.
 4. With ``--learner-episodes N``, both measured again on the same policy process while a
    ``learner_node`` learns ``N`` queued episodes of ``--learner-steps`` steps (its resumed
    queue, so it updates from its start to its end, as when updates lag behind the robot), and
@@ -51,6 +53,29 @@ def start_policy(domain, checkpoint, mode):
     return node
 
 
+def collect_stages(probe):
+    """Subscribe to the node's ``/diagnostics``; the returned lists fill with each stage's p50."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from macn_nav.nodes.policy_loop import STAGES
+    stages = {stage: [] for stage in STAGES}
+
+    def on_diagnostics(array):
+        for status in array.status:
+            values = {pair.key: pair.value for pair in status.values}
+            if values.get('command_rate_hz', '0') != '0':
+                for stage, samples in stages.items():
+                    samples.append(float(values[f'{stage}_ms_p50']))
+
+    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    return stages
+
+
+def stage_medians(stages):
+    """Median over the seconds of each stage's p50 (ms), the first second left out."""
+    return {stage: round(float(np.median(samples[1:] or samples)), 3) if samples else None
+            for stage, samples in stages.items()}
+
+
 def measure_latency(probe, spec, count, rate, rng, first_ns=10 ** 18):
     from macn_nav.events import Decision, DECISION_TOPIC
     from rclpy.qos import qos_profile_sensor_data
@@ -63,6 +88,7 @@ def measure_latency(probe, spec, count, rate, rng, first_ns=10 ** 18):
         arrivals[decision.scan_stamp] = time.perf_counter()
 
     probe.node.create_subscription(String, DECISION_TOPIC, on_decision, 100)
+    stages = collect_stages(probe)
     publisher = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
     probe.spin_until(lambda: publisher.get_subscription_count() > 0, timeout=20.0)
     sent = {}
@@ -74,28 +100,20 @@ def measure_latency(probe, spec, count, rate, rng, first_ns=10 ** 18):
         if index >= 20:  # the first scans warm up discovery and torch
             sent[divmod(stamp_ns, 10 ** 9)] = sent_at
         probe.spin_for(1.0 / rate)
-    probe.spin_for(0.5)
+    probe.spin_for(1.5)  # the last second's diagnostics too
     latencies = [arrivals[stamp] - sent_at for stamp, sent_at in sent.items()
                  if stamp in arrivals]
-    return np.array(latencies) * 1e3, len(sent) - len(latencies)
+    return np.array(latencies) * 1e3, len(sent) - len(latencies), stage_medians(stages)
 
 
 def measure_jitter(probe, spec, periods, rng):
-    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Twist
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import LaserScan
-    arrivals, inference = [], []
+    arrivals = []
     probe.node.create_subscription(Twist, 'cmd_vel',
                                    lambda message: arrivals.append(time.perf_counter()), 10)
-
-    def on_diagnostics(array):
-        for status in array.status:
-            values = {pair.key: pair.value for pair in status.values}
-            if 'inference_ms_p50' in values and values.get('command_rate_hz') != '0':
-                inference.append(float(values['inference_ms_p50']))
-
-    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    stages = collect_stages(probe)
     publisher = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
     deadline = time.perf_counter() + 1.0 + periods * 0.1
     next_scan = time.perf_counter()
@@ -105,7 +123,7 @@ def measure_jitter(probe, spec, periods, rng):
             next_scan += 0.1
         probe.executor.spin_once(timeout_sec=0.002)
     gaps = np.diff(np.array(arrivals[10:])) * 1e3
-    return np.abs(gaps - 100.0), np.array(inference[1:] or inference)
+    return np.abs(gaps - 100.0), stage_medians(stages)
 
 
 def start_learning(domain, checkpoint, episodes, steps, directory, rng):
@@ -147,17 +165,24 @@ def measure(probe, spec, args, rng, mode, phase, results):
     during = ' while learning' if phase else ''
     if mode == 'scan':
         # Later stamps while learning: the policy decides on each scan once.
-        latency, lost = measure_latency(probe, spec, args.scans, args.scan_rate, rng,
-                                        2 * 10 ** 18 if phase else 10 ** 18)
+        latency, lost, stages = measure_latency(probe, spec, args.scans, args.scan_rate, rng,
+                                                2 * 10 ** 18 if phase else 10 ** 18)
         results[f'latency_ms{phase}'] = percentiles(latency)
         results[f'scans{phase}'], results[f'lost{phase}'] = len(latency), lost
+        # What the node's callback spends of the median latency; the rest is DDS both ways,
+        # (de)serialisation and the executor's dispatch.
+        outside = results[f'latency_ms{phase}']['p50'] - sum(
+            value for value in stages.values() if value is not None)
+        results[f'stages_ms_p50{phase}'] = dict(stages, outside_the_callback=round(outside, 3))
         print(f'scan -> decision latency{during} over {len(latency)} scans at '
-              f'{args.scan_rate:g} Hz: {results[f"latency_ms{phase}"]} ms; lost {lost}')
+              f'{args.scan_rate:g} Hz: {results[f"latency_ms{phase}"]} ms; lost {lost}; '
+              f'p50 by stage {results[f"stages_ms_p50{phase}"]} ms')
     else:
-        jitter, inference = measure_jitter(probe, spec, args.periods, rng)
+        jitter, stages = measure_jitter(probe, spec, args.periods, rng)
         results[f'period_jitter_ms{phase}'] = percentiles(jitter)
-        share = float(np.median(inference)) / 100.0 if inference.size else float('nan')
-        results[f'inference_ms_p50{phase}'] = round(float(np.median(inference)), 3)
+        inference = stages['inference']
+        share = inference / 100.0 if inference is not None else float('nan')
+        results[f'inference_ms_p50{phase}'] = inference
         results[f'inference_share_of_period{phase}'] = round(share, 4)
         print(f'cmd_vel period jitter{during} over {jitter.size} periods: '
               f'{results[f"period_jitter_ms{phase}"]} ms; inference p50 '

@@ -22,6 +22,10 @@ import numpy as np
 import torch
 
 
+WARM_UP_STEPS = 3
+"""Decisions :func:`load_weights` takes on an empty scan before the weights drive."""
+
+
 class WeightsError(ValueError):
     """Weights that cannot replace the running ones."""
 
@@ -63,6 +67,11 @@ def load_weights(path) -> Weights:
     """Load and verify a checkpoint; raises ``CheckpointError`` with the reason when refused."""
     policy, meta = load_checkpoint(path)
     policy.eval()
+    # Trace act's step here, in the loader, not on the first scan it must answer in time; the
+    # executor specialises a trace over its first calls, hence a few.
+    state = policy.initial_state(1)
+    for _ in range(WARM_UP_STEPS):
+        state = policy.act(np.zeros(policy.config.beams, np.float32), state, greedy=True).state
     return Weights(policy, meta.action_set, meta.scan_spec,
                    weights_version(path, meta.provenance), str(path))
 

@@ -13,7 +13,7 @@ VARIANTS = ('ac', 'ac_ar', 'ma_ac', 'ma_ac_ar')
 
 
 def stepped_state(policy, batch, steps=5, seed=0):
-    """A recurrent state after ``steps`` random scans (memory written, links non-zero)."""
+    """Return a recurrent state after ``steps`` random scans (memory written, links set)."""
     rng = np.random.default_rng(seed)
     state = policy.initial_state(batch)
     for _ in range(steps):

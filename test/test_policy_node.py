@@ -8,6 +8,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from macn_nav.events import Decision, DECISION_TOPIC, WEIGHTS_TOPIC, WeightsUpdate
+from macn_nav.nodes.policy_loop import STAGES
 from macn_nav.nodes.qos import latched_qos
 from macn_nav.scan import ScanSpec
 import numpy as np
@@ -177,6 +178,24 @@ def set_parameter(ros_node, name, value, node='policy_node'):
     future = client.call_async(request)
     assert ros_node.spin_until(future.done, timeout=10.0)
     return future.result().results[0]
+
+
+def test_diagnostics_say_where_a_scans_time_goes(policy, ros_node):
+    probe = Probe(ros_node)
+    probe.wait_driving()
+
+    def timed(status):
+        values = {value.key: value.value for value in status.values}
+        return status.message == 'driving' and values['command_rate_hz'] != '0' and all(
+            float(values[f'{stage}_ms_p50']) > 0.0 for stage in STAGES)
+
+    assert probe.stream_until(lambda: any(timed(status) for status in probe.health), 10.0), (
+        f'no driving status with every stage timed: {probe.health[-1:]}')
+    status = next(status for status in probe.health if timed(status))
+    values = {value.key: float(value.value) for value in status.values
+              if value.key.endswith(('_ms_p50', '_ms_max'))}
+    assert set(values) == {f'{stage}_ms_{name}' for stage in STAGES for name in ('p50', 'max')}
+    assert all(values[f'{stage}_ms_max'] >= values[f'{stage}_ms_p50'] for stage in STAGES)
 
 
 def test_unsafe_parameter_values_are_rejected(policy, ros_node):

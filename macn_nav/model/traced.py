@@ -34,7 +34,7 @@ _LOCK = threading.Lock()
 
 
 def flatten_state(state) -> Tuple[torch.Tensor, ...]:
-    """The tensors of a (nested) NamedTuple state, depth first."""
+    """Return the tensors of a (nested) NamedTuple state, depth first."""
     if isinstance(state, torch.Tensor):
         return (state,)
     return tuple(tensor for field in state for tensor in flatten_state(field))

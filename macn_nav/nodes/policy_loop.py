@@ -46,6 +46,12 @@ RUNTIME_PARAMETERS = frozenset({'control_rate', 'watchdog_timeout', 'forward_spe
 
 STAMP_SOURCES = ('scan', 'now')
 
+STAGES = ('adapter', 'inference', 'publish')
+"""
+Where a scan's time in the node goes, each on ``/diagnostics`` as ``<stage>_ms_p50`` / ``_max``
+over the last second: LaserScan -> model input, the policy step, ``cmd_vel`` + decision out.
+"""
+
 
 class PolicySettings(NamedTuple):
     """What the loop's parameters say (see :func:`declare_policy_parameters`)."""
@@ -153,7 +159,7 @@ class PolicyLoop:
         self.episode = 0
         self.step = 0
         self.steps_this_second = 0
-        self.inference_ms = []
+        self.stage_ms = {stage: [] for stage in STAGES}  # this second's, per stage
         self.scan_errors = {}
         self.refusal = None  # why the scans since the last valid one were refused
 
@@ -243,9 +249,11 @@ class PolicyLoop:
         return command_message(twist, True, stamp, self.settings.frame_id)
 
     def on_scan(self, scan):
+        started = time.perf_counter()
         try:
             model_input = scan_message_to_input(scan, self.settings.spec,
                                                 self.settings.scan_limits)
+            self.stage_ms['adapter'].append((time.perf_counter() - started) * 1e3)
         except ScanError as error:
             self.refusal = str(error)
             self.log_scan_error(self.refusal)
@@ -345,7 +353,8 @@ class PolicyLoop:
         """Run the policy on one scan; publish the command first, then the decision."""
         started = time.perf_counter()
         step = self.controller.decide(model_input)
-        self.inference_ms.append((time.perf_counter() - started) * 1e3)
+        decided = time.perf_counter()
+        self.stage_ms['inference'].append((decided - started) * 1e3)
         if step is None:
             self.node.get_logger().error('model output is not finite: stopping for this step',
                                          throttle_duration_sec=2.0)
@@ -359,6 +368,7 @@ class PolicyLoop:
                             step=self.step, episode_start=step.episode_start,
                             greedy=self.controller.greedy)
         self.decisions.publish(String(data=decision.to_json()))
+        self.stage_ms['publish'].append((time.perf_counter() - decided) * 1e3)
         self.step += 1
         return command
 
@@ -368,8 +378,8 @@ class PolicyLoop:
 
     def health(self) -> DiagnosticStatus:
         """Report the loop's status of the last second (and reset the second's counters)."""
-        samples = np.array(self.inference_ms) if self.inference_ms else np.zeros(1)
-        self.inference_ms = []
+        stages = [(stage, np.array(times or [0.0])) for stage, times in self.stage_ms.items()]
+        self.stage_ms = {stage: [] for stage in STAGES}
         status = DiagnosticStatus(name='macn_nav/policy_node', hardware_id='policy')
         if self.watchdog_tripped:
             status.level = DiagnosticStatus.ERROR
@@ -381,8 +391,8 @@ class PolicyLoop:
             status.level, status.message = DiagnosticStatus.OK, 'driving'
         status.values = [KeyValue(key=key, value=str(value)) for key, value in (
             ('command_rate_hz', self.steps_this_second),
-            ('inference_ms_p50', f'{np.percentile(samples, 50):.3f}'),
-            ('inference_ms_max', f'{samples.max():.3f}'),
+            *((f'{stage}_ms_{name}', f'{figure(samples):.3f}') for stage, samples in stages
+              for name, figure in (('p50', np.median), ('max', np.max))),
             ('weights_version', self.controller.weights.version),
             ('scan_refused', self.refusal or ''),
             ('episode', self.episode), ('step', self.step))]
