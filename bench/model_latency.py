@@ -4,6 +4,7 @@ Benchmark: policy forward latency at batch 1 and update throughput, for every va
 Prints one line per figure and, last, one JSON object with all of them::
 
     .venv/bin/python bench/model_latency.py [--calls 2000] [--updates 10] [--update-threads 2]
+        [--variants ma_ac_ar ...] [--baseline OTHER_CHECKOUT --repeats 2]
 
 * forward: ``policy.act`` (inference mode, greedy) on one scan, 1 intra-op thread, default
   ``ModelConfig``; p50 / p99 over ``--calls`` calls after a warm-up, in milliseconds;
@@ -14,8 +15,13 @@ Prints one line per figure and, last, one JSON object with all of them::
 
 import argparse
 import json
+import os
+from pathlib import Path
+import subprocess
+import sys
 import time
 
+import macn_nav
 from macn_nav.model import build_policy, ModelConfig
 from macn_nav.rl import a2c_update, A2CConfig, make_optimizer, RolloutStorage
 import numpy as np
@@ -66,16 +72,48 @@ def update_throughput(variant: str, updates: int, threads: int) -> float:
     return ENVS * STEPS / seconds
 
 
+def compare(arguments) -> dict:
+    """
+    ``--baseline TREE``: this checkout and ``TREE`` measured in turn, ``--repeats`` times.
+
+    Each measurement is a fresh process whose ``macn_nav`` comes from its tree (``PYTHONPATH``),
+    so that the two alternate under the same machine load; this script's own options are
+    passed on, less ``--baseline``.
+    """
+    here = Path(__file__).resolve().parents[1]
+    trees = {'this': here, 'baseline': Path(arguments.baseline).resolve()}
+    options = ['--calls', str(arguments.calls), '--updates', str(arguments.updates),
+               '--update-threads', str(arguments.update_threads), '--variants',
+               *arguments.variants]
+    runs = {name: [] for name in trees}
+    for _ in range(arguments.repeats):
+        for name, tree in trees.items():
+            environment = dict(os.environ, PYTHONPATH=str(tree))
+            finished = subprocess.run([sys.executable, __file__, *options], cwd=tree,
+                                      env=environment, capture_output=True, text=True,
+                                      check=True)
+            runs[name].append(json.loads(finished.stdout.strip().splitlines()[-1]))
+            print(f'{name:8s} ({tree}): ' + finished.stdout.strip().splitlines()[-2],
+                  flush=True)
+    return {'baseline': str(trees['baseline']), 'runs': runs}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--calls', type=int, default=2000, help='forward calls per variant')
     parser.add_argument('--updates', type=int, default=10, help='timed updates per variant')
     parser.add_argument('--update-threads', type=int, default=2,
                         help='intra-op threads for the update figure')
+    parser.add_argument('--variants', nargs='+', default=list(VARIANTS), choices=VARIANTS)
+    parser.add_argument('--baseline', help='another checkout to measure in turn with this one')
+    parser.add_argument('--repeats', type=int, default=2, help='turns each with --baseline')
     arguments = parser.parse_args()
+    if arguments.baseline:
+        print(json.dumps(compare(arguments)))
+        return
     results = {'torch': torch.__version__, 'update_threads': arguments.update_threads,
-               'variants': {}}
-    for variant in VARIANTS:
+               'macn_nav': str(Path(macn_nav.__file__).parent), 'variants': {}}
+    for variant in arguments.variants:
         latency = forward_latency(variant, arguments.calls)
         throughput = update_throughput(variant, arguments.updates, arguments.update_threads)
         results['variants'][variant] = dict(latency, update_env_steps_per_s=throughput)
