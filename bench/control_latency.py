@@ -13,6 +13,10 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    ``learner_node`` learns ``N`` queued episodes of ``--learner-steps`` steps (its resumed
    queue, so it updates from its start to its end, as when updates lag behind the robot), and
    the learner's wall time per episode (its ``episodes.jsonl``); keys ``*_learning``.
+5. The watchdog: once the jitter run's scans stop, the time from the last scan to the first
+   zero ``cmd_vel`` (``watchdog_stop_s``; the node's ``watchdog_timeout`` plus at most a period).
+6. With ``--starve-core N``, a CPU-starved robot: the policy node runs pinned to core ``N``
+   (``taskset``) beside a ``yes`` hog pinned to the same core, for the whole run.
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -22,6 +26,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+import subprocess
 import sys
 import tempfile
 import time
@@ -43,9 +48,10 @@ def scan_message(spec, stamp_ns, rng):
     return scan
 
 
-def start_policy(domain, checkpoint, mode):
-    argv = [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args', '-p',
-            f'control_mode:={mode}']
+def start_policy(domain, checkpoint, mode, core=None):
+    pinned = ['taskset', '-c', str(core)] if core is not None else []
+    argv = pinned + [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args',
+                     '-p', f'control_mode:={mode}']
     if checkpoint:
         argv += ['-p', f'checkpoint:={checkpoint}']
     node = NodeProcess(argv, domain, name=f'policy_node ({mode})')
@@ -110,20 +116,31 @@ def measure_jitter(probe, spec, periods, rng):
     from geometry_msgs.msg import Twist
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import LaserScan
-    arrivals = []
-    probe.node.create_subscription(Twist, 'cmd_vel',
-                                   lambda message: arrivals.append(time.perf_counter()), 10)
+    arrivals = []  # (perf_counter, stopped)
+
+    def on_command(message):
+        stopped = message.linear.x == 0.0 and message.angular.z == 0.0
+        arrivals.append((time.perf_counter(), stopped))
+
+    probe.node.create_subscription(Twist, 'cmd_vel', on_command, 10)
     stages = collect_stages(probe)
     publisher = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
     deadline = time.perf_counter() + 1.0 + periods * 0.1
-    next_scan = time.perf_counter()
+    next_scan = last_scan = time.perf_counter()
     while time.perf_counter() < deadline:
         if time.perf_counter() >= next_scan:
             publisher.publish(scan_message(spec, time.time_ns(), rng))
+            last_scan = time.perf_counter()
             next_scan += 0.1
         probe.executor.spin_once(timeout_sec=0.002)
-    gaps = np.diff(np.array(arrivals[10:])) * 1e3
-    return np.abs(gaps - 100.0), stage_medians(stages)
+    driving = len(arrivals)
+    # The scans stop here: the watchdog should stop the robot within its timeout.
+    if not probe.spin_until(lambda: any(stopped for _, stopped in arrivals[driving:]),
+                            timeout=10.0):
+        raise RuntimeError('the watchdog did not stop the robot within 10 s of the last scan')
+    stop = next(at for at, stopped in arrivals[driving:] if stopped)
+    gaps = np.diff(np.array([at for at, _ in arrivals[10:driving]])) * 1e3
+    return np.abs(gaps - 100.0), stage_medians(stages), stop - last_scan
 
 
 def start_learning(domain, checkpoint, episodes, steps, directory, rng):
@@ -178,15 +195,42 @@ def measure(probe, spec, args, rng, mode, phase, results):
               f'{args.scan_rate:g} Hz: {results[f"latency_ms{phase}"]} ms; lost {lost}; '
               f'p50 by stage {results[f"stages_ms_p50{phase}"]} ms')
     else:
-        jitter, stages = measure_jitter(probe, spec, args.periods, rng)
+        jitter, stages, watchdog = measure_jitter(probe, spec, args.periods, rng)
         results[f'period_jitter_ms{phase}'] = percentiles(jitter)
+        results[f'watchdog_stop_s{phase}'] = round(watchdog, 3)
         inference = stages['inference']
         share = inference / 100.0 if inference is not None else float('nan')
         results[f'inference_ms_p50{phase}'] = inference
         results[f'inference_share_of_period{phase}'] = round(share, 4)
         print(f'cmd_vel period jitter{during} over {jitter.size} periods: '
               f'{results[f"period_jitter_ms{phase}"]} ms; inference p50 '
-              f'{results[f"inference_ms_p50{phase}"]} ms = {share:.2%} of the 100 ms period')
+              f'{results[f"inference_ms_p50{phase}"]} ms = {share:.2%} of the 100 ms period; '
+              f'stopped {watchdog:.3f} s after the last scan')
+
+
+def run_modes(domain, args, spec, rng, work, results):
+    """Latency (``scan`` mode), then jitter and the watchdog (``timer`` mode), each phase."""
+    phases = ('', '_learning') if args.learner_episodes else ('',)
+    for mode in ('scan', 'timer'):
+        policy = start_policy(domain, args.checkpoint, mode, args.starve_core)
+        results[f'policy_cpus_{mode}'] = sorted(os.sched_getaffinity(policy.process.pid))
+        probe = RosNode(domain, name=f'latency_probe_{mode}')
+        learner = None
+        try:
+            for phase in phases:
+                if phase:
+                    learner = start_learning(domain, args.checkpoint,
+                                             args.learner_episodes, args.learner_steps,
+                                             work / mode, rng)
+                measure(probe, spec, args, rng, mode, phase, results)
+                if learner is not None:
+                    done = learned_seconds(work / mode)
+                    results[f'learner_busy_{mode}'] = bool(done.size < args.learner_episodes)
+        finally:
+            if learner is not None:
+                learner.stop()
+            probe.close()
+            policy.stop()
 
 
 def main():
@@ -199,6 +243,8 @@ def main():
     parser.add_argument('--learner-episodes', type=int, default=0,
                         help='measure again while learner_node learns this many episodes')
     parser.add_argument('--learner-steps', type=int, default=250, help='steps per episode')
+    parser.add_argument('--starve-core', type=int, choices=sorted(os.sched_getaffinity(0)),
+                        help='pin the policy node to this core beside a CPU hog on it')
     args = parser.parse_args()
     from macn_nav.scan import ScanSpec
     spec, rng = ScanSpec(), np.random.default_rng(args.seed)
@@ -207,26 +253,17 @@ def main():
     os.environ['ROS_DOMAIN_ID'] = str(lease.domain_id)
     results = {'benchmark': 'control_latency', 'seed': args.seed}
     work = Path(tempfile.mkdtemp(prefix='control_latency_'))
-    phases = ('', '_learning') if args.learner_episodes else ('',)
-    for mode in ('scan', 'timer'):
-        policy = start_policy(lease.domain_id, args.checkpoint, mode)
-        probe = RosNode(lease.domain_id, name=f'latency_probe_{mode}')
-        learner = None
-        try:
-            for phase in phases:
-                if phase:
-                    learner = start_learning(lease.domain_id, args.checkpoint,
-                                             args.learner_episodes, args.learner_steps,
-                                             work / mode, rng)
-                measure(probe, spec, args, rng, mode, phase, results)
-                if learner is not None:
-                    done = learned_seconds(work / mode)
-                    results[f'learner_busy_{mode}'] = bool(done.size < args.learner_episodes)
-        finally:
-            if learner is not None:
-                learner.stop()
-            probe.close()
-            policy.stop()
+    hog = None
+    if args.starve_core is not None:
+        hog = subprocess.Popen(['taskset', '-c', str(args.starve_core), 'yes'],
+                               stdout=subprocess.DEVNULL)
+        results['starved_core'] = args.starve_core
+    try:
+        run_modes(lease.domain_id, args, spec, rng, work, results)
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
     seconds = np.concatenate([learned_seconds(work / mode) for mode in ('scan', 'timer')])
     if seconds.size:
         results['learn_seconds_per_episode'] = percentiles(seconds)

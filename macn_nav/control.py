@@ -7,6 +7,12 @@ model input. It owns the recurrent state of the current episode, resets it at an
 start (the default: an episode is never driven by two policies) or at once (after the decision in
 progress, with a fresh memory). Weights whose action count or scan spec differ from the running
 ones are refused, since the node's parameters were validated against those.
+
+A new policy module pays its trace (:mod:`macn_nav.model.traced`) on its first decisions: about
+75 ms of CPU, much of it holding the GIL the control thread needs. So a swap retires the old
+module as a spare, and :func:`load_weights` copies the next weights of the same architecture into
+it, whose trace is already made and sees the copy (it holds the parameters by reference): a hot
+swap then costs a checkpoint read and a ``load_state_dict``, not a retrace.
 """
 
 import hashlib
@@ -63,17 +69,40 @@ def weights_version(path, provenance: dict) -> str:
     return f'sha256:{digest[:12]}'
 
 
-def load_weights(path) -> Weights:
-    """Load and verify a checkpoint; raises ``CheckpointError`` with the reason when refused."""
-    policy, meta = load_checkpoint(path)
-    policy.eval()
-    # Trace act's step here, in the loader, not on the first scan it must answer in time; the
-    # executor specialises a trace over its first calls, hence a few.
+def warm_up(policy: torch.nn.Module) -> torch.nn.Module:
+    """
+    Trace ``policy``'s batch-1 step now, not on the first scan it must answer in time.
+
+    The executor specialises a trace over its first calls, hence :data:`WARM_UP_STEPS` of them.
+    """
     state = policy.initial_state(1)
     for _ in range(WARM_UP_STEPS):
         state = policy.act(np.zeros(policy.config.beams, np.float32), state, greedy=True).state
+    return policy
+
+
+def load_weights(path, spare: Optional[torch.nn.Module] = None) -> Weights:
+    """
+    Load and verify a checkpoint; raises ``CheckpointError`` with the reason when refused.
+
+    ``spare`` (:meth:`Controller.spare_policy`) is a warmed module that drives nothing: when it
+    has the checkpoint's architecture the weights are copied into it and it is returned, warm;
+    otherwise the new module is warmed up here.
+    """
+    policy, meta = load_checkpoint(path)
+    policy.eval()
+    if spare is not None and _architecture(spare) == _architecture(policy):
+        spare.load_state_dict(policy.state_dict())
+        policy = spare
+    else:
+        warm_up(policy)
     return Weights(policy, meta.action_set, meta.scan_spec,
                    weights_version(path, meta.provenance), str(path))
+
+
+def _architecture(policy: torch.nn.Module) -> tuple:
+    """Return what decides a policy's modules and parameter shapes (``build_policy``'s args)."""
+    return type(policy), policy.variant, policy.config, policy.action_count
 
 
 class Step(NamedTuple):
@@ -104,13 +133,16 @@ class Controller:
     waits for the decision in progress and resets the memory for the next one.
     """
 
-    def __init__(self, weights: Weights, greedy: bool = False, seed: int = 0):
+    def __init__(self, weights: Weights, greedy: bool = False, seed: int = 0,
+                 spare: Optional[torch.nn.Module] = None):
+        """Drive with ``weights``; ``spare``, a warmed module, makes even the first swap cheap."""
         self.weights = weights
         self.greedy = greedy
         self.generator = torch.Generator().manual_seed(seed)
         self.state = weights.policy.initial_state(1)
         self.pending: Optional[Weights] = None
         self.reset_next = True
+        self._retired = spare  # the last module that stopped driving
         self._lock = threading.Lock()
 
     def check_compatible(self, weights: Weights):
@@ -127,14 +159,40 @@ class Controller:
         """Queue ``weights`` for the next episode start, or swap at once with ``now``."""
         self.check_compatible(weights)
         with self._lock:
-            self.pending = weights
+            replaced, self.pending = self.pending, weights
+            if replaced is not None:
+                self._retire(replaced.policy)
             if now:
                 self._swap_pending()
+
+    def spare_policy(self) -> Optional[torch.nn.Module]:
+        """
+        Return a retired policy module, neither driving nor queued, for :func:`load_weights`.
+
+        Only the thread that offers weights may load into it: the module cannot start driving
+        before it is offered again.
+        """
+        with self._lock:
+            if self._retired is not None and self._in_use(self._retired):
+                self._retired = None  # offered again since it was retired
+            return self._retired
+
+    def _in_use(self, policy: torch.nn.Module) -> bool:
+        # Callers hold self._lock.
+        return policy is self.weights.policy or (
+            self.pending is not None and policy is self.pending.policy)
+
+    def _retire(self, policy: torch.nn.Module):
+        # Callers hold self._lock.
+        if not self._in_use(policy):
+            self._retired = policy
 
     def _swap_pending(self):
         # Callers hold self._lock.
         if self.pending is not None:
+            retired = self.weights.policy
             self.weights, self.pending = self.pending, None
+            self._retire(retired)
             self.state = self.weights.policy.initial_state(1)
             self.reset_next = True
 

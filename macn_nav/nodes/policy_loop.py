@@ -9,6 +9,7 @@ subscriptions, the weights loader thread and, between :meth:`PolicyLoop.start` a
 decisions themselves are :class:`macn_nav.control.Controller`'s.
 """
 
+import copy
 import math
 import re
 import threading
@@ -20,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from macn_nav.actions import ActionSet, ActionSetError
 from macn_nav.checkpoint import CheckpointError
-from macn_nav.control import Controller, load_weights, WeightsError
+from macn_nav.control import Controller, load_weights, warm_up, WeightsError
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
                              WEIGHTS_TOPIC, WeightsUpdate)
 from macn_nav.nodes.messages import command_message, command_type, parse_payload
@@ -134,7 +135,8 @@ class PolicyLoop:
         self.control_rate = settings.control_rate
         self.watchdog_timeout = settings.watchdog_timeout
         self.action_set = settings.action_set
-        self.controller = Controller(weights, greedy=settings.greedy, seed=settings.seed)
+        self.controller = Controller(weights, greedy=settings.greedy, seed=settings.seed,
+                                     spare=warm_up(copy.deepcopy(weights.policy)))
         self.commands = node.create_publisher(command_type(settings.stamped), 'cmd_vel',
                                               command_qos())
         self.decisions = node.create_publisher(String, DECISION_TOPIC, 10)
@@ -312,7 +314,7 @@ class PolicyLoop:
 
     def _load_update(self, update):
         try:
-            weights = load_weights(update.checkpoint)
+            weights = load_weights(update.checkpoint, self.controller.spare_policy())
             if weights.version != update.version:
                 raise WeightsError(f'update names version {update.version!r}, the file holds '
                                    f'{weights.version!r}')
