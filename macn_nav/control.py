@@ -12,14 +12,16 @@ A new policy module pays its trace (:mod:`macn_nav.model.traced`) on its first d
 75 ms of CPU, much of it holding the GIL the control thread needs. So a swap retires the old
 module as a spare, and :func:`load_weights` copies the next weights of the same architecture into
 it, whose trace is already made and sees the copy (it holds the parameters by reference): a hot
-swap then costs a checkpoint read and a ``load_state_dict``, not a retrace.
+swap then costs a checkpoint read and a ``load_state_dict``, not a retrace. Updates can come
+faster than episodes end, so one module drives, one waits and a third takes the next update:
+:data:`SPARES` retired modules are kept.
 """
 
 import hashlib
 import math
 from pathlib import Path
 import threading
-from typing import NamedTuple, Optional, Tuple
+from typing import NamedTuple, Optional, Sequence, Tuple
 
 from macn_nav.actions import ActionSet
 from macn_nav.checkpoint import load_checkpoint
@@ -30,6 +32,9 @@ import torch
 
 WARM_UP_STEPS = 3
 """Decisions :func:`load_weights` takes on an empty scan before the weights drive."""
+
+SPARES = 2
+"""Retired modules a :class:`Controller` keeps: the queued update's and the next one's."""
 
 
 class WeightsError(ValueError):
@@ -134,15 +139,15 @@ class Controller:
     """
 
     def __init__(self, weights: Weights, greedy: bool = False, seed: int = 0,
-                 spare: Optional[torch.nn.Module] = None):
-        """Drive with ``weights``; ``spare``, a warmed module, makes even the first swap cheap."""
+                 spares: Sequence[torch.nn.Module] = ()):
+        """Drive with ``weights``; ``spares``, warmed modules, make even the first swaps cheap."""
         self.weights = weights
         self.greedy = greedy
         self.generator = torch.Generator().manual_seed(seed)
         self.state = weights.policy.initial_state(1)
         self.pending: Optional[Weights] = None
         self.reset_next = True
-        self._retired = spare  # the last module that stopped driving
+        self._retired = list(spares)[:SPARES]  # modules that stopped driving, newest first
         self._lock = threading.Lock()
 
     def check_compatible(self, weights: Weights):
@@ -160,8 +165,7 @@ class Controller:
         self.check_compatible(weights)
         with self._lock:
             replaced, self.pending = self.pending, weights
-            if replaced is not None:
-                self._retire(replaced.policy)
+            self._retire(replaced.policy if replaced is not None else None)
             if now:
                 self._swap_pending()
 
@@ -173,19 +177,21 @@ class Controller:
         before it is offered again.
         """
         with self._lock:
-            if self._retired is not None and self._in_use(self._retired):
-                self._retired = None  # offered again since it was retired
-            return self._retired
+            self._retire(None)
+            return self._retired[0] if self._retired else None
 
     def _in_use(self, policy: torch.nn.Module) -> bool:
         # Callers hold self._lock.
         return policy is self.weights.policy or (
             self.pending is not None and policy is self.pending.policy)
 
-    def _retire(self, policy: torch.nn.Module):
-        # Callers hold self._lock.
-        if not self._in_use(policy):
-            self._retired = policy
+    def _retire(self, policy: Optional[torch.nn.Module]):
+        # Callers hold self._lock. Also drops the spares offered again since they were retired.
+        kept = [spare for spare in self._retired
+                if spare is not policy and not self._in_use(spare)]
+        if policy is not None and not self._in_use(policy):
+            kept.insert(0, policy)
+        self._retired = kept[:SPARES]
 
     def _swap_pending(self):
         # Callers hold self._lock.

@@ -118,5 +118,20 @@ def test_a_spare_of_another_architecture_is_left_alone(tmp_path):
 
 def test_a_spare_given_at_start_is_offered_until_it_drives():
     spare = weights('spare').policy
-    controller = Controller(weights('a'), spare=spare)
+    controller = Controller(weights('a'), spares=[spare])
     assert controller.spare_policy() is spare
+
+
+def test_updates_faster_than_episodes_always_find_a_spare():
+    running, first, second = weights('a'), weights('s1').policy, weights('s2').policy
+    controller = Controller(running, spares=[first, second])
+
+    def queue(version):
+        spare = controller.spare_policy()
+        controller.offer(Weights(spare, running.action_set, running.spec, version, '/' + version))
+        return spare
+
+    # No episode starts: each update replaces the queued one, whose module is free again.
+    assert [queue(version) for version in 'bcde'] == [first, second, first, second]
+    controller.begin_episode()  # 'e' drives; the module that drove 'a' is spare again
+    assert controller.spare_policy() is running.policy

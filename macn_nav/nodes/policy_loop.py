@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from macn_nav.actions import ActionSet, ActionSetError
 from macn_nav.checkpoint import CheckpointError
-from macn_nav.control import Controller, load_weights, warm_up, WeightsError
+from macn_nav.control import Controller, load_weights, SPARES, warm_up, WeightsError
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
                              WEIGHTS_TOPIC, WeightsUpdate)
 from macn_nav.nodes.messages import command_message, command_type, parse_payload
@@ -135,8 +135,9 @@ class PolicyLoop:
         self.control_rate = settings.control_rate
         self.watchdog_timeout = settings.watchdog_timeout
         self.action_set = settings.action_set
-        self.controller = Controller(weights, greedy=settings.greedy, seed=settings.seed,
-                                     spare=warm_up(copy.deepcopy(weights.policy)))
+        self.controller = Controller(
+            weights, greedy=settings.greedy, seed=settings.seed,
+            spares=[warm_up(copy.deepcopy(weights.policy)) for _ in range(SPARES)])
         self.commands = node.create_publisher(command_type(settings.stamped), 'cmd_vel',
                                               command_qos())
         self.decisions = node.create_publisher(String, DECISION_TOPIC, 10)
