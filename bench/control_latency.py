@@ -17,6 +17,8 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    zero ``cmd_vel`` (``watchdog_stop_s``; the node's ``watchdog_timeout`` plus at most a period).
 6. With ``--starve-core N``, a CPU-starved robot: the policy node runs pinned to core ``N``
    (``taskset``) beside a ``yes`` hog pinned to the same core, for the whole run.
+7. ``--policy-core N`` / ``--learner-core M`` pin the two nodes (``taskset``), so that the
+   learner updates on the other core; ``policy_cpus_*`` and ``learner_cpus`` record where each ran.
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -48,10 +50,14 @@ def scan_message(spec, stamp_ns, rng):
     return scan
 
 
+def pinned(core):
+    """Return the ``taskset`` prefix that pins a command to ``core`` (none for None)."""
+    return ['taskset', '-c', str(core)] if core is not None else []
+
+
 def start_policy(domain, checkpoint, mode, core=None):
-    pinned = ['taskset', '-c', str(core)] if core is not None else []
-    argv = pinned + [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args',
-                     '-p', f'control_mode:={mode}']
+    argv = pinned(core) + [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args',
+                           '-p', f'control_mode:={mode}']
     if checkpoint:
         argv += ['-p', f'checkpoint:={checkpoint}']
     node = NodeProcess(argv, domain, name=f'policy_node ({mode})')
@@ -143,7 +149,7 @@ def measure_jitter(probe, spec, periods, rng):
     return np.abs(gaps - 100.0), stage_medians(stages), stop - last_scan
 
 
-def start_learning(domain, checkpoint, episodes, steps, directory, rng):
+def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None):
     """Start a ``learner_node`` with ``episodes`` queued; returns it once it is learning."""
     from macn_nav.finetune.config import episode_rewards, LearnerConfig
     from macn_nav.finetune.episodes import EpisodeData
@@ -158,9 +164,10 @@ def start_learning(domain, checkpoint, episodes, steps, directory, rng):
             tuner.version, outcome, rng.random((steps, 100), dtype=np.float32), None,
             rng.integers(0, tuner.policy.action_count, steps), np.zeros((steps, 2), np.int64),
             episode_rewards(steps, outcome, LearnerConfig()), None))
-    learner = NodeProcess([sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
-                           '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}'],
-                          domain, name='learner_node')
+    learner = NodeProcess(pinned(core) + [
+        sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
+        '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}'],
+        domain, name='learner_node')
     learner.wait_for_line('learning from an episode', timeout=120.0)
     return learner
 
@@ -212,7 +219,7 @@ def run_modes(domain, args, spec, rng, work, results):
     """Latency (``scan`` mode), then jitter and the watchdog (``timer`` mode), each phase."""
     phases = ('', '_learning') if args.learner_episodes else ('',)
     for mode in ('scan', 'timer'):
-        policy = start_policy(domain, args.checkpoint, mode, args.starve_core)
+        policy = start_policy(domain, args.checkpoint, mode, args.policy_core)
         results[f'policy_cpus_{mode}'] = sorted(os.sched_getaffinity(policy.process.pid))
         probe = RosNode(domain, name=f'latency_probe_{mode}')
         learner = None
@@ -221,7 +228,9 @@ def run_modes(domain, args, spec, rng, work, results):
                 if phase:
                     learner = start_learning(domain, args.checkpoint,
                                              args.learner_episodes, args.learner_steps,
-                                             work / mode, rng)
+                                             work / mode, rng, args.learner_core)
+                    results['learner_cpus'] = sorted(
+                        os.sched_getaffinity(learner.process.pid))
                 measure(probe, spec, args, rng, mode, phase, results)
                 if learner is not None:
                     done = learned_seconds(work / mode)
@@ -243,9 +252,16 @@ def main():
     parser.add_argument('--learner-episodes', type=int, default=0,
                         help='measure again while learner_node learns this many episodes')
     parser.add_argument('--learner-steps', type=int, default=250, help='steps per episode')
-    parser.add_argument('--starve-core', type=int, choices=sorted(os.sched_getaffinity(0)),
+    cores = sorted(os.sched_getaffinity(0))
+    parser.add_argument('--starve-core', type=int, choices=cores,
                         help='pin the policy node to this core beside a CPU hog on it')
+    parser.add_argument('--policy-core', type=int, choices=cores, help='pin the policy node')
+    parser.add_argument('--learner-core', type=int, choices=cores, help='pin learner_node')
     args = parser.parse_args()
+    if args.starve_core is not None:
+        if args.policy_core not in (None, args.starve_core):
+            parser.error('--starve-core pins the policy node: --policy-core must be the same')
+        args.policy_core = args.starve_core
     from macn_nav.scan import ScanSpec
     spec, rng = ScanSpec(), np.random.default_rng(args.seed)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
