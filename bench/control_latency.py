@@ -271,8 +271,7 @@ def main():
     work = Path(tempfile.mkdtemp(prefix='control_latency_'))
     hog = None
     if args.starve_core is not None:
-        hog = subprocess.Popen(['taskset', '-c', str(args.starve_core), 'yes'],
-                               stdout=subprocess.DEVNULL)
+        hog = subprocess.Popen(pinned(args.starve_core) + ['yes'], stdout=subprocess.DEVNULL)
         results['starved_core'] = args.starve_core
     try:
         run_modes(lease.domain_id, args, spec, rng, work, results)

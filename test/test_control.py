@@ -116,7 +116,7 @@ def test_a_spare_of_another_architecture_is_left_alone(tmp_path):
     assert all(torch.equal(before[name], tensor) for name, tensor in spare.state_dict().items())
 
 
-def test_a_spare_given_at_start_is_offered_until_it_drives():
+def test_a_spare_given_at_start_is_offered():
     spare = weights('spare').policy
     controller = Controller(weights('a'), spares=[spare])
     assert controller.spare_policy() is spare
