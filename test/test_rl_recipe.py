@@ -6,7 +6,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from macn_nav.model import build_policy, ModelConfig
 from macn_nav.model.policy import orthogonal_initialise
 from macn_nav.rl import a2c_update, A2CConfig, make_optimizer, n_step_returns, RLError, Trainer
-from macn_nav.rl.update import _auxiliary_terms
+from macn_nav.rl.losses import auxiliary_terms
 from macn_nav.training.settings import TrainError, TrainSettings
 import numpy as np
 import pytest
@@ -172,9 +172,9 @@ def test_centred_pseudo_rewards_keep_their_differences_and_lose_their_mean():
     rollout, _ = Trainer(walk(), policy, A2CConfig(rollout_steps=6), seed=0).collect()
     features = policy.unroll(rollout.scans, rollout.initial_state,
                              rollout.episode_starts).features
-    plain, _, _ = _auxiliary_terms(policy, rollout, features, A2CConfig())
-    centred, _, _ = _auxiliary_terms(policy, rollout, features,
-                                     A2CConfig(centre_pseudo_rewards=True))
+    plain, _, _ = auxiliary_terms(policy, rollout, features, A2CConfig())
+    centred, _, _ = auxiliary_terms(policy, rollout, features,
+                                    A2CConfig(centre_pseudo_rewards=True))
     valid = rollout.next_valid
     assert bool((plain[valid] > 0).all())  # the paper's pseudo-rewards: a bonus on every step
     assert float(centred[valid].mean()) == pytest.approx(0.0, abs=1e-6)

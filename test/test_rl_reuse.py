@@ -4,7 +4,7 @@ import copy
 
 from macn_nav.model import build_policy
 from macn_nav.rl import a2c_update, A2CConfig, make_optimizer, RLError, Trainer
-from macn_nav.rl.update import _actor_critic_terms, _Targets
+from macn_nav.rl.losses import actor_critic_terms, Targets
 import pytest
 # The small model and the real vector env of the recipe's tests (test/ is on the path).
 from test_rl_recipe import SMALL, walk  # noqa: I100
@@ -40,11 +40,11 @@ def test_the_clipped_surrogate_has_a2cs_gradient_at_the_collecting_policy():
     logits = torch.randn(5, 3, 4, requires_grad=True)
     values = torch.randn(5, 3, requires_grad=True)
     actions = torch.randint(0, 4, (5, 3))
-    targets = _Targets(torch.randn(5, 3), torch.randn(5, 3))
+    targets = Targets(torch.randn(5, 3), torch.randn(5, 3))
     config = A2CConfig()
     behaviour = torch.log_softmax(logits, -1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-    plain = _actor_critic_terms(logits, values, actions, targets, config)
-    clipped = _actor_critic_terms(logits, values, actions, targets, config, behaviour.detach())
+    plain = actor_critic_terms(logits, values, actions, targets, config)
+    clipped = actor_critic_terms(logits, values, actions, targets, config, behaviour.detach())
     for mine, theirs in zip(plain[1:], clipped[1:]):  # value error and entropy
         torch.testing.assert_close(mine, theirs)
     gradient = torch.autograd.grad(plain[0], logits)[0]
@@ -54,10 +54,10 @@ def test_the_clipped_surrogate_has_a2cs_gradient_at_the_collecting_policy():
 def test_the_surrogate_stops_pushing_once_the_ratio_leaves_the_clip_range():
     logits = torch.zeros(1, 1, 2, requires_grad=True)
     actions = torch.zeros(1, 1, dtype=torch.int64)
-    targets = _Targets(torch.zeros(1, 1), torch.ones(1, 1))  # A > 0
+    targets = Targets(torch.zeros(1, 1), torch.ones(1, 1))  # A > 0
     far_below = torch.log(torch.tensor([[0.5 / 1.5]]))  # pi / pi_old = 1.5 > 1 + 0.2
-    loss = _actor_critic_terms(logits, torch.zeros(1, 1), actions, targets, A2CConfig(),
-                               far_below)[0]
+    loss = actor_critic_terms(logits, torch.zeros(1, 1), actions, targets, A2CConfig(),
+                              far_below)[0]
     assert float(loss) == pytest.approx(-1.2)
     assert torch.autograd.grad(loss, logits)[0].abs().max() == 0.0
 

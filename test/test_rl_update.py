@@ -5,7 +5,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from macn_nav.model import build_policy, ModelConfig
 from macn_nav.rl import (a2c_update, A2CConfig, make_optimizer, RLError, RolloutStorage,
                          Trainer)
-from macn_nav.rl.update import _next_features
+from macn_nav.rl.losses import following_features
 import numpy as np
 import pytest
 import torch
@@ -71,7 +71,7 @@ def test_next_states_reuse_the_unrolls_encodings_and_encode_only_final_scans():
     rollout, _ = Trainer(vector_env(), policy, CONFIG, seed=0).collect()
     features = policy.unroll(rollout.scans, rollout.initial_state,
                              rollout.episode_starts).features
-    reused = _next_features(policy, rollout, features)
+    reused = following_features(policy, rollout, features)
     encoded = policy.encode(rollout.next_scans.flatten(0, 1)).view_as(reused)
     torch.testing.assert_close(reused, encoded, rtol=0, atol=1e-6)
     # The episode's last step has a final scan of its own, not the next episode's first.

@@ -24,8 +24,9 @@ lifecycle state once a second (``lifecycle_state``; while active the loop's heal
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from macn_nav.control import load_weights
 from macn_nav.nodes.parameters import declare_text, reject_non_finite
-from macn_nav.nodes.policy_loop import declare_policy_parameters, PolicyLoop, publish_status
+from macn_nav.nodes.policy_loop import PolicyLoop, publish_status
 from macn_nav.nodes.policy_node import CHECKPOINT_DESCRIPTION, checkpoint_path
+from macn_nav.nodes.policy_parameters import declare_policy_parameters
 from macn_nav.nodes.runner import main_for
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 

@@ -29,7 +29,8 @@ lifecycle (managed) node.
 from diagnostic_msgs.msg import DiagnosticArray
 from macn_nav.control import load_weights
 from macn_nav.nodes.parameters import declare_text
-from macn_nav.nodes.policy_loop import declare_policy_parameters, PolicyLoop, publish_status
+from macn_nav.nodes.policy_loop import PolicyLoop, publish_status
+from macn_nav.nodes.policy_parameters import declare_policy_parameters
 from macn_nav.nodes.runner import main_for
 from macn_nav.weights import default_checkpoint
 from rclpy.node import Node
