@@ -142,11 +142,12 @@ def play_in_process(args, checkpoint, finetune, work_dir):
     try:
         for _ in range(args.episodes):
             state, starts, info = driver.initial_state(1), np.ones(1, bool), {}
-            scans, actions = [], []
+            scans, actions, behaviour = [], [], []
             while not info.get('outcome'):
                 decision = driver.act(observations, state, starts, generator=generator)
                 scans.append(observations[0].copy())
                 actions.append(int(decision.actions[0]))
+                behaviour.append(decision.probabilities[0, actions[-1]])
                 observations, _, terminated, truncated, infos = env.step(decision.actions)
                 state, starts, info = decision.state, terminated | truncated, infos[0]
             ends.append(End(info['outcome'], len(actions)))
@@ -158,7 +159,8 @@ def play_in_process(args, checkpoint, finetune, work_dir):
             tuner.enqueue(EpisodeData(
                 version, info['outcome'], np.stack(scans), info['final_observation'],
                 np.array(actions, np.int64), np.zeros((length, 2), np.int64),
-                episode_rewards(length, info['outcome'], config), None))
+                episode_rewards(length, info['outcome'], config), None,
+                np.array(behaviour, np.float32)))
             publication = tuner.learn_next().publication
             if publication is not None:  # drives from the next episode, as policy_node swaps
                 driver, _ = load_checkpoint(publication.checkpoint)

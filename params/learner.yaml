@@ -30,8 +30,9 @@ learner_node:
     trace_decay: 1.0            # lambda of the lambda-returns; 1 = n-step returns (paper), [0, 1]
     epochs: 1                   # passes over each rollout; > 1 reuses it, clipped (not in the paper), [1, 100]
     anchor_coefficient: 0.0     # weight of KL(last good weights || new) per step; 0 = off (not in the paper), [0, 1e3]
-    clip_range: 0.2             # epsilon of the clipped ratio when reused (PPO's 0.2), [1e-3, 10]
+    clip_range: 0.2             # epsilon of the clipped ratio when reused or clipped to pi_b (PPO's 0.2), [1e-3, 10]
     target_kl: 0.0              # stop a reused rollout's passes past 1.5x this KL to the collecting policy; 0 = off (not in the paper), [0, 10]
+    clip_to_behaviour: false    # clip pi / pi_b of the recorded decisions to 1 +- clip_range (not in the paper)
     normalize_advantages: true            # standardise A_t per rollout (not in the paper; as trained)
     state_prediction_per_feature: true    # L_SP as a mean over features (not in the paper; as trained)
     reward_prediction_scaled: true        # RP predicts the scaled reward (not in the paper; as trained)

@@ -9,13 +9,15 @@ import numpy as np
 import pytest
 
 
-def episode(length, version='v1', outcome='goal', final=True, problem=None, seed=0):
+def episode(length, version='v1', outcome='goal', final=True, problem=None, seed=0,
+            behaviour=False):
     rng = np.random.default_rng(seed)
     return EpisodeData(
         version=version, outcome=outcome, scans=rng.random((length, 100), dtype=np.float32),
         final_scan=rng.random(100, dtype=np.float32) if final else None,
         actions=rng.integers(0, 5, length), stamps=np.arange(2 * length).reshape(length, 2),
-        rewards=np.full(length, 1.0, np.float32), problem=problem)
+        rewards=np.full(length, 1.0, np.float32), problem=problem,
+        behaviour=rng.random(length, dtype=np.float32) if behaviour else None)
 
 
 def assert_same_episode(first: EpisodeData, second: EpisodeData):
@@ -40,10 +42,11 @@ def test_the_layout_of_a_run_directory(tmp_path):
 def test_pending_episodes_round_trip_exactly(tmp_path):
     store = LearnerStore(tmp_path)
     queued = [episode(5), episode(3, 'v1+ft1', 'collision', final=False,
-                                  problem='2 of 3 scans were not received', seed=1)]
+                                  problem='2 of 3 scans were not received', seed=1),
+              episode(4, seed=2, behaviour=True)]
     store.save_pending(queued, learned=4)
     learned, loaded = LearnerStore(tmp_path).load_pending()
-    assert learned == 4 and len(loaded) == 2
+    assert learned == 4 and len(loaded) == 3
     for saved, read in zip(queued, loaded):
         assert_same_episode(saved, read)
     store.save_pending([], learned=6)

@@ -1,5 +1,7 @@
 """The on-robot learner's core: transitions by scan stamp, rewards, updates, gate, resume."""
 
+from dataclasses import replace
+
 from macn_nav.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
 from macn_nav.events import Decision, EpisodeEvent
 from macn_nav.finetune.config import episode_rewards, GateConfig, LearnerConfig, LearningError
@@ -147,6 +149,25 @@ def test_rollouts_cover_the_episode_and_end_it_once():
     assert torch.equal(first.scans[4], middle.scans[0])
     assert torch.equal(rollouts[2][1].next_scans[-1, 0], torch.from_numpy(episode.final_scan))
     assert bool(rollouts[2][1].next_valid.all())
+
+
+def test_the_probability_of_each_action_taken_reaches_the_rollouts_as_log_pi_b():
+    source = assembler()
+    skewed = (0.05, 0.1, 0.15, 0.3, 0.4)
+    for step in range(6):
+        source.add_scan(stamp(step), scan_input(step))
+        source.add_decision(replace(decision(step), probabilities=skewed))
+    source.add_scan(stamp(6), scan_input(6))
+    source.add_event(event('goal', 6))
+    episode = source.close()[0]
+    expected = [skewed[step % 5] for step in range(6)]
+    np.testing.assert_allclose(episode.behaviour, expected, rtol=1e-6)
+    logged = torch.cat([rollout.behaviour_log_probabilities[:, 0]
+                        for _, rollout in episode_rollouts(episode, 4)])
+    np.testing.assert_allclose(logged.numpy(), np.log(expected), rtol=1e-6)
+    unknown = episode._replace(behaviour=None)  # saved before behaviour was recorded
+    assert all(rollout.behaviour_log_probabilities is None
+               for _, rollout in episode_rollouts(unknown, 4))
 
 
 def weights_of(policy):

@@ -22,6 +22,10 @@ import numpy as np
 import torch
 
 
+BEHAVIOUR_FLOOR = 1e-8
+"""Smallest recorded ``pi_b(a_t | s_t)`` taken as it is (a sampled action had a chance > 0)."""
+
+
 class EpisodeData(NamedTuple):
     """One finished episode as the policy lived it (``L`` decisions, ``D`` beams)."""
 
@@ -48,6 +52,12 @@ class EpisodeData(NamedTuple):
 
     problem: Optional[str]
     """None when the episode can be trained on; else why not (it may still count for the gate)."""
+
+    behaviour: Optional[np.ndarray] = None
+    """
+    ``pi_b(a_t | s_t)``: the probability the weights that chose gave each action taken, from
+    the decisions, float32 ``(L,)``; None when not known (an episode saved without it).
+    """
 
     @property
     def total_reward(self) -> float:
@@ -193,7 +203,9 @@ class TransitionAssembler:
             final_scan=after[0] if after else None,
             actions=np.array([d.action for d in episode.decisions], dtype=np.int64),
             stamps=np.array([d.scan_stamp for d in episode.decisions], dtype=np.int64),
-            rewards=episode_rewards(length, episode.end.event, self.config), problem=problem)]
+            rewards=episode_rewards(length, episode.end.event, self.config), problem=problem,
+            behaviour=np.array([d.probabilities[d.action] for d in episode.decisions],
+                               dtype=np.float32))]
 
 
 def episode_rollouts(episode: EpisodeData, steps: int):
@@ -221,8 +233,13 @@ def episode_rollouts(episode: EpisodeData, steps: int):
         starts[0, 0], starts[count, 0] = first == 0, last
         next_valid = np.ones((count, 1), dtype=bool)
         next_valid[-1, 0] = not last or episode.final_scan is not None
+        behaviour = None
+        if episode.behaviour is not None:
+            chosen = episode.behaviour[first:stop].reshape(count, 1).astype(np.float32)
+            behaviour = torch.from_numpy(np.log(np.clip(chosen, BEHAVIOUR_FLOOR, 1.0)))
         yield first, Rollout(
             torch.from_numpy(scans), torch.from_numpy(starts),
             torch.from_numpy(episode.actions[first:stop].reshape(count, 1).copy()),
             torch.from_numpy(episode.rewards[first:stop].reshape(count, 1).copy()),
-            torch.from_numpy(scans[1:].copy()), torch.from_numpy(next_valid), None)
+            torch.from_numpy(scans[1:].copy()), torch.from_numpy(next_valid), None,
+            behaviour_log_probabilities=behaviour)

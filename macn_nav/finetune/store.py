@@ -56,6 +56,8 @@ class LearnerStore:
                 arrays[f'{index}/{name}'] = getattr(episode, name)
             if episode.final_scan is not None:
                 arrays[f'{index}/final_scan'] = episode.final_scan
+            if episode.behaviour is not None:
+                arrays[f'{index}/behaviour'] = episode.behaviour
         arrays['header'] = np.array(json.dumps(header))
         write_atomically(self.pending, lambda handle: np.savez(handle, **arrays))
 
@@ -70,7 +72,8 @@ class LearnerStore:
                     entry['version'], entry['outcome'], data[f'{i}/scans'],
                     data[f'{i}/final_scan'] if entry['final_scan'] else None,
                     data[f'{i}/actions'], data[f'{i}/stamps'], data[f'{i}/rewards'],
-                    entry['problem']) for i, entry in enumerate(header)]
+                    entry['problem'], data.get(f'{i}/behaviour'))
+                    for i, entry in enumerate(header)]
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
             raise LearningError(f'{self.pending} is unreadable: {error}') from None
 

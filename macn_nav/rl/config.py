@@ -124,7 +124,19 @@ class A2CConfig:
     clip_range: float = 0.2
     """
     ``epsilon`` of the clipped probability ratio ``clip(pi / pi_old, 1 - eps, 1 + eps)`` when a
-    rollout is reused (PPO's 0.2); unused with one step per rollout. Must be > 0.
+    rollout is reused (PPO's 0.2), and of ``pi / pi_b`` with :attr:`clip_to_behaviour`; unused
+    otherwise with one step per rollout. Must be > 0.
+    """
+
+    clip_to_behaviour: bool = False
+    """
+    Where a rollout carries the recorded ``log pi_b(a_t | s_t)`` of the weights that chose
+    (:attr:`Rollout.behaviour_log_probabilities`: the robot's data, which an older version or a
+    recorded run collected), the policy term is PPO's clipped surrogate against ``pi_b``
+    instead of A2C's (not in the paper). Its gradient is A2C's where ``pi = pi_b`` and 0 once
+    ``pi / pi_b`` has left ``[1 - clip_range, 1 + clip_range]`` in the advantage's direction,
+    so data of another policy cannot pull the weights far from the one that lived it. Off:
+    the data is treated as the current policy's, as in the paper.
     """
 
     target_kl: float = 0.0

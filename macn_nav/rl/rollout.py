@@ -60,6 +60,13 @@ class Rollout(NamedTuple):
     cuts (:attr:`A2CConfig.bootstrap_truncation`). In the critic's units (scaled returns).
     """
 
+    behaviour_log_probabilities: Optional[torch.Tensor] = None
+    """
+    ``log pi_b(a_t | s_t)`` float32 ``(T, B)`` as recorded by the weights that chose each
+    action (the robot's decisions), for :attr:`A2CConfig.clip_to_behaviour`; None when the
+    rollout was collected by the weights being trained (simulation).
+    """
+
     @property
     def dones(self) -> torch.Tensor:
         """Say, as bool ``(T, B)``, whether transition ``t`` ended its episode."""
@@ -72,7 +79,8 @@ class Rollout(NamedTuple):
         return Rollout(pick(self.scans), pick(self.episode_starts), pick(self.actions),
                        pick(self.rewards), pick(self.next_scans), pick(self.next_valid),
                        map_state(lambda tensor: tensor[index], self.initial_state),
-                       pick(self.expert_actions), pick(self.truncation_values))
+                       pick(self.expert_actions), pick(self.truncation_values),
+                       pick(self.behaviour_log_probabilities))
 
 
 def n_step_returns(rewards: torch.Tensor, dones: torch.Tensor, bootstrap: torch.Tensor,

@@ -39,7 +39,9 @@ gradient and the rollout is then reused: ``epochs`` passes, each over ``minibatc
 whole env sequences, each group one step 4–5 with the policy term replaced by PPO's clipped
 surrogate against the collecting policy (Schulman et al. 2017), so that more than one step can
 be taken per collected sample without leaving its neighbourhood; with ``target_kl`` the passes
-stop early once the policy has moved that far from the collecting one.
+stop early once the policy has moved that far from the collecting one. With
+``clip_to_behaviour`` and a rollout that recorded ``log pi_b(a_t | s_t)`` (the robot's
+decisions) that surrogate, in one step or in reuse, is taken against the recorded ``pi_b``.
 """
 
 import copy
@@ -127,12 +129,18 @@ def _check_rollout(policy: MACNPolicy, rollout: Rollout):
         'next_scans': (steps, envs, policy.config.beams),
         'next_valid': (steps, envs),
     }
+    behaviour = rollout.behaviour_log_probabilities
+    if behaviour is not None:
+        expected['behaviour_log_probabilities'] = (steps, envs)
     for name, shape in expected.items():
         if tuple(getattr(rollout, name).shape) != shape:
             raise RLError(f'rollout.{name} has shape {tuple(getattr(rollout, name).shape)}, '
                           f'expected {shape}')
     if int(rollout.actions.min()) < 0 or int(rollout.actions.max()) >= policy.action_count:
         raise RLError(f'rollout actions outside 0..{policy.action_count - 1}')
+    if behaviour is not None and not (bool(torch.isfinite(behaviour).all())
+                                      and bool((behaviour <= 0.0).all())):
+        raise RLError('rollout.behaviour_log_probabilities must be finite and <= 0')
 
 
 def _guarded_step(policy: MACNPolicy, optimizer: torch.optim.Optimizer,
@@ -175,8 +183,8 @@ def a2c_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout: Ro
     pseudo_rewards, auxiliary_loss, figures = auxiliary_terms(policy, rollout,
                                                               unroll.features, config)
     targets = training_targets(rollout, pseudo_rewards, values, unroll.values[-1], config)
-    policy_loss, value_loss, entropy = actor_critic_terms(logits, values, rollout.actions,
-                                                          targets, config)
+    policy_loss, value_loss, entropy = actor_critic_terms(
+        logits, values, rollout.actions, targets, config, _recorded_behaviour(rollout, config))
     total_loss = (weighted_sum(policy_loss, value_loss, entropy, auxiliary_loss, config)
                   + imitation_term(rollout, logits, config, figures)
                   + anchor_term(logits, anchor_logits, config, figures))
@@ -210,8 +218,10 @@ def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout
                                                      config)
         targets = training_targets(rollout, pseudo_rewards, unroll.values[:-1],
                                    unroll.values[-1], config)
-        behaviour = chosen_log_probability(
-            functional.log_softmax(unroll.logits[:-1], dim=-1), rollout.actions)
+        behaviour = _recorded_behaviour(rollout, config)
+        if behaviour is None:
+            behaviour = chosen_log_probability(
+                functional.log_softmax(unroll.logits[:-1], dim=-1), rollout.actions)
         imitation_term(rollout, unroll.logits[:-1], config, figures)
         anchor_term(unroll.logits[:-1], anchor_logits, config, figures)
     saved = (copy.deepcopy(policy.state_dict()), copy.deepcopy(optimizer.state_dict()))
@@ -250,6 +260,13 @@ def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout
     return UpdateStats(True, None, sums['total'] / steps, sums['policy'] / steps,
                        sums['value'] / steps, sums['entropy'] / steps, largest_norm,
                        number(targets.returns.mean()), reuse_steps=steps, **figures)
+
+
+def _recorded_behaviour(rollout: Rollout, config: A2CConfig) -> Optional[torch.Tensor]:
+    """``log pi_b`` ``(T, B)`` the surrogate is clipped against, when the rollout recorded it."""
+    if not config.clip_to_behaviour:
+        return None
+    return rollout.behaviour_log_probabilities
 
 
 def _reuse_groups(envs: int, config: A2CConfig, generator: Optional[torch.Generator]):
