@@ -117,18 +117,15 @@ def play_in_process(args, checkpoint, finetune, work_dir):
     from macn_nav.checkpoint import load_checkpoint
     from macn_nav.finetune.config import episode_rewards
     from macn_nav.finetune.episodes import EpisodeData
-    from macn_nav.finetune.parameters import build_settings
+    from macn_nav.finetune.parameters import build_settings, parse_assignment
     from macn_nav.finetune.tuner import FineTuner
     from macn_nav.nodes.learner_node import SETTINGS
     from sim_bridge.env import VectorScarabEnv
     import torch
-    import yaml
 
     values = {'goal_reward': get_world(args.world).goal_reward,
               'gate.episodes': args.gate_episodes}
-    for param in args.learner_param:
-        name, _, value = param.partition(':=')
-        values[name] = yaml.safe_load(value)
+    values.update(parse_assignment(param) for param in args.learner_param)
     settings, config = build_settings(values, '--learner-param', SETTINGS)
     torch.set_num_threads(settings.torch_threads)
     tuner = FineTuner(LearnerStore(work_dir / 'learner'), config, checkpoint) if finetune \

@@ -5,7 +5,7 @@ from dataclasses import fields, replace
 from macn_nav.finetune.config import (A2C_RANGES, GateConfig, LearnerConfig,
                                       LearnerNodeSettings, LearningError)
 from macn_nav.finetune.parameters import (build_settings, field_docs, parameters,
-                                          read_params_file)
+                                          parse_assignment, read_params_file)
 from macn_nav.nodes.learner_node import bag_main, declare_settings, SETTINGS
 from macn_nav.rl.config import A2CConfig
 import pytest
@@ -150,3 +150,29 @@ def test_learn_bag_refuses_a_bad_config_in_one_line(tmp_path, capsys):
     assert capsys.readouterr().err.startswith(f'macn_learn_bag: {LEARNER_YAML} with the flags: '
                                               'gate.episodes must be in [1, 1000]')
     assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.parametrize('text, expected', [
+    ('clip_to_behaviour:=true', ('clip_to_behaviour', True)), ('epochs:=4', ('epochs', 4)),
+    ('gate.return_margin:=0.5', ('gate.return_margin', 0.5)),
+    ('output_dir:=runs/x', ('output_dir', 'runs/x'))])
+def test_an_override_is_a_name_and_one_yaml_scalar(text, expected):
+    assert parse_assignment(text) == expected
+
+
+@pytest.mark.parametrize('text', ['epochs=4', ':=4', 'epochs:=', 'epochs:=[4]',
+                                  'epochs:={a: 1}', 'epochs:="unclosed'])
+def test_a_malformed_override_is_refused(text):
+    with pytest.raises(LearningError, match='is not NAME:=VALUE'):
+        parse_assignment(text)
+
+
+def test_learn_bag_overrides_are_checked_like_the_params_file(tmp_path, capsys):
+    out = tmp_path / 'out'
+    assert bag_main([str(tmp_path / 'bag'), '--config', str(LEARNER_YAML), '-p', 'epochs:=0',
+                     '--output-dir', str(out)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f'macn_learn_bag: {LEARNER_YAML} with the flags: epochs must be in [1, 100], got 0']
+    assert bag_main([str(tmp_path / 'bag'), '-p', 'epochs', '--output-dir', str(out)]) == 2
+    assert "'epochs' is not NAME:=VALUE" in capsys.readouterr().err
+    assert not out.exists()

@@ -141,6 +141,22 @@ def _flattened(section: dict, prefix: str = '') -> Dict[str, Value]:
     return values
 
 
+def parse_assignment(text: str) -> Tuple[str, Value]:
+    """
+    ``(name, value)`` of a ``NAME:=VALUE`` override, the value read as YAML (as ``ros2 run``).
+
+    :raises LearningError: no ``:=``, no name, or a value that is not one YAML scalar.
+    """
+    name, separator, value = text.partition(':=')
+    try:
+        parsed = yaml.safe_load(value)
+    except yaml.YAMLError:
+        parsed = None
+    if not separator or not name or not isinstance(parsed, SCALARS):
+        raise LearningError(f'{text!r} is not NAME:=VALUE with one bool, number or string')
+    return name, parsed
+
+
 def read_params_file(path, node_name: str) -> Dict[str, Value]:
     """
     Read the parameters a ROS params file sets for ``node_name``, by dotted name.

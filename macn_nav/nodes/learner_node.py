@@ -27,7 +27,8 @@ from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEve
 from macn_nav.finetune.config import LearnerConfig, LearnerNodeSettings, LearningError
 from macn_nav.finetune.episodes import TransitionAssembler
 from macn_nav.finetune.from_bag import learn_from_bag
-from macn_nav.finetune.parameters import build_settings, Parameter, parameters, read_params_file
+from macn_nav.finetune.parameters import build_settings, Parameter, parameters
+from macn_nav.finetune.parameters import parse_assignment, read_params_file
 from macn_nav.finetune.store import LearnerStore
 from macn_nav.finetune.tuner import FineTuner
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input
@@ -200,13 +201,18 @@ def bag_main(argv=None):
     parser.add_argument('--gate-episodes', type=int)
     parser.add_argument('--torch-threads', type=int,
                         help="as the live learner's torch_threads (float sums depend on it)")
+    parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='any other learner_node parameter (repeatable), e.g. '
+                        'clip_to_behaviour:=true')
     args = parser.parse_args(argv)
     flags = {name: value for name, value in (
         ('checkpoint', args.checkpoint), ('goal_reward', args.goal_reward),
         ('gate.episodes', args.gate_episodes), ('torch_threads', args.torch_threads))
         if value is not None}
-    source = ' with '.join(filter(None, (args.config, 'the flags' if flags else None)))
+    source = ' with '.join(filter(None, (args.config, 'the flags'
+                                         if flags or args.param else None)))
     try:
+        flags.update(parse_assignment(text) for text in args.param)
         values = read_params_file(args.config, 'learner_node') if args.config else {}
         settings, config = build_settings({**values, **flags}, source or 'defaults', SETTINGS)
         torch.set_num_threads(settings.torch_threads)
