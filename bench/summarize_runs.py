@@ -5,9 +5,10 @@ Each ``LABEL=DIR[,DIR...]`` group is one row (its runs are the seeds): episodes 
 the first 90 % rolling success (100-episode window), the lowest rolling success after that,
 the final rolling success, and with ``--eval-episodes N`` the success of each run's
 ``last.safetensors`` from the world's fixed start, sampled and greedy (``macn_eval``'s
-evaluation, seed 0). Mean ± std across the runs. Written: the Markdown table on stdout, the
-learning curves (bands across seeds, against episodes and env steps) to ``--curves``, and as
-the last line one JSON object with every run.
+evaluation, seed 0; on circuit2 also with the bookshelf blocking and open, in the JSON).
+Mean ± std across the runs. Written: the Markdown table on stdout, the learning curves (bands
+across seeds, against episodes and env steps) to ``--curves``, and as the last line one JSON
+object with every run.
 
 Example: ``python bench/summarize_runs.py --world circuit --eval-episodes 100 --curves c.png
 recipe=runs/c/seed_0,runs/c/seed_1 ppo=runs/peers/circuit/ppo/seed_0``.
@@ -40,8 +41,11 @@ def summarise_run(directory: Path, world: str, eval_episodes: int) -> dict:
     if eval_episodes and weights.exists():
         policy, _ = load_checkpoint(weights)
         for mode, greedy in (('sampled', False), ('greedy', True)):
-            run[f'eval_{mode}'] = evaluate(policy, world, eval_episodes, seed=0,
-                                           greedy=greedy)['success_rate']
+            scored = evaluate(policy, world, eval_episodes, seed=0, greedy=greedy)
+            run[f'eval_{mode}'] = scored['success_rate']
+            for route in ('blocked', 'open'):  # circuit2: with and without the bookshelf
+                if f'success_rate_{route}' in scored:
+                    run[f'eval_{mode}_{route}'] = scored[f'success_rate_{route}']
     return run
 
 
