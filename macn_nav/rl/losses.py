@@ -3,8 +3,9 @@ The terms of the A2C + auxiliary-reward objective, steps 2-4 of :mod:`macn_nav.r
 
 Each function computes one part of ``L_total`` for an unrolled rollout (``T`` steps of ``B``
 envs): the auxiliary losses and bounded pseudo-rewards (paper §II.B, eqs. (10)-(12)), the
-returns and advantages the update trains towards, ``L_AC`` (eq. (8), PPO's clipped surrogate when
-a rollout is reused), and the optional imitation and anchor terms (not in the paper).
+returns and advantages the update trains towards, ``L_AC`` (eq. (8); PPO's clipped surrogate
+when a rollout is reused or clipped to its recorded behaviour), and the optional imitation and
+anchor terms (not in the paper).
 :mod:`macn_nav.rl.update` composes them into guarded optimizer steps.
 """
 
@@ -125,7 +126,7 @@ def actor_critic_terms(logits: torch.Tensor, values: torch.Tensor, actions: torc
     ``(policy loss, value loss, entropy)`` of ``L_AC`` (step 4).
 
     With ``behaviour`` (``log pi_old(a_t | s_t)`` ``(T, B)``, the policy that collected the
-    rollout) the policy loss is PPO's clipped surrogate
+    rollout: recomputed, or recorded by the robot) the policy loss is PPO's clipped surrogate
     ``-E[min(rho_t A_t, clip(rho_t, 1 - eps, 1 + eps) A_t)]``, ``rho_t = pi / pi_old``
     (Schulman et al. 2017, eq. (7)), which equals A2C's gradient at ``rho_t = 1``.
     """

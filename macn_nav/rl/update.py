@@ -201,7 +201,8 @@ def _reused_update(policy: MACNPolicy, optimizer: torch.optim.Optimizer, rollout
     ``epochs`` passes over ``rollout``, each in ``minibatches`` groups of whole env sequences.
 
     Targets, pseudo-rewards and ``log pi_old`` come from one pass without gradient before any
-    step (the policy that collected the rollout); every group is then unrolled again from its
+    step (the policy that collected the rollout; ``log pi_old`` is the recorded ``pi_b`` with
+    ``clip_to_behaviour``); every group is then unrolled again from its
     saved recurrent state and takes one guarded step on the clipped surrogate, the value error
     to the fixed targets and its own auxiliary losses. A non-finite step restores the weights
     and optimizer state of before the update: nothing of it is applied. Losses reported are
