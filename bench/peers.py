@@ -4,9 +4,10 @@ The standard peers on the same env as ``macn_train``: SB3 A2C / PPO, sb3-contrib
 Each peer trains on ``--num-envs`` :class:`~sim_bridge.env.ScarabNavEnv` robots (nominal
 simulator) for ``--steps`` environment steps per seed, on the env settings of the world's
 ``macn_train`` preset unless a flag says otherwise: its start distribution (random starts from
-the start region, ``--route-start-fraction`` of them on the route, or ``--fixed-start``), its
-``--collision-reward`` and its ``--reward-scale``; route-start episodes are left out of the
-rolling success as in ``macn_train``. Then each is scored from the world's fixed start
+the start region, ``--route-start-fraction`` of them on the route and
+``--reverse-start-fraction`` turned round, or ``--fixed-start``), its ``--collision-reward``
+and its ``--reward-scale``; curriculum episodes are left out of the rolling success as in
+``macn_train``. Then each is scored from the world's fixed start
 (``--eval-episodes``, sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar``
 preset on the same step budget in the same run, so the throughputs compare on one machine
 state. Written to
@@ -34,7 +35,7 @@ import gymnasium as gym
 from macn_nav.atomic import write_atomically
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
-from macn_nav.training.starts import RouteStarts
+from macn_nav.training.starts import StartCurriculum
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
 from sim_bridge.worlds import get_world
@@ -75,23 +76,23 @@ class Logged(gym.Wrapper):
     """
     Scales the reward for learning; logs each episode's outcome and unscaled reward.
 
-    With ``route_starts``, a ``route_fraction`` share of the episodes starts on the world's
-    route, drawn as ``macn_train`` draws them (:class:`~macn_nav.training.starts.RouteStarts`).
+    Curriculum starts (route points, reversed starts) are drawn by ``starts`` as ``macn_train``
+    draws them (:class:`~macn_nav.training.starts.StartCurriculum`).
     """
 
-    def __init__(self, env, log: EpisodeLog, reward_scale: float, route_starts=None,
-                 route_fraction: float = 0.0, seed: int = 0):
+    def __init__(self, env, log: EpisodeLog, reward_scale: float, starts: StartCurriculum,
+                 seed: int = 0):
         super().__init__(env)
         self.log, self.reward_scale, self.total = log, reward_scale, 0.0
-        self.route_starts, self.route_fraction = route_starts, route_fraction
+        self.starts = starts
         self.rng, self.route_start = np.random.default_rng(seed), False
 
     def reset(self, **kwargs):
         self.total = 0.0
-        self.route_start = (self.route_starts is not None
-                            and self.rng.random() < self.route_fraction)
-        if self.route_start:
-            kwargs['options'] = {'start': self.route_starts.sample(self.rng)}
+        pose = self.starts.draw(self.rng)
+        self.route_start = pose is not None
+        if pose is not None:
+            kwargs['options'] = {'start': pose}
         return self.env.reset(**kwargs)
 
     def step(self, action):
@@ -145,7 +146,8 @@ def finished_cell(directory: Path, args):
     if not path.exists():
         return None
     cell = json.loads(path.read_text())
-    if cell.get('settings') != cell_settings(args):
+    # Cells written before reversed starts existed had none.
+    if {'reverse_start_fraction': 0.0, **cell.get('settings', {})} != cell_settings(args):
         raise SystemExit(f'{path} was written with other settings ({cell.get("settings")}); '
                          'choose another --out')
     print(f'{directory}: finished earlier, read back', file=sys.stderr)
@@ -156,6 +158,7 @@ def cell_settings(args) -> dict:
     """Return what a cell's result depends on besides peer and seed (compared on resume)."""
     return {'steps': args.steps, 'num_envs': args.num_envs, 'fixed_start': args.fixed_start,
             'route_start_fraction': args.route_start_fraction,
+            'reverse_start_fraction': args.reverse_start_fraction,
             'collision_reward': args.collision_reward, 'reward_scale': args.reward_scale,
             'eval_episodes': args.eval_episodes}
 
@@ -176,18 +179,15 @@ def run_peer(name, world, seed, args) -> dict:
     if done is not None:
         return done
 
-    log = EpisodeLog(all_route_starts=args.route_start_fraction >= 1.0)
-    route = None
-    if args.route_start_fraction > 0.0:
-        world_spec = get_world(world)
-        route = RouteStarts(world_spec.route,
-                            goal_margin=getattr(world_spec.goal, 'radius', 0.5) + 0.3)
+    starts = StartCurriculum(get_world(world), args.route_start_fraction,
+                             args.reverse_start_fraction)
+    log = EpisodeLog(all_route_starts=starts.every_episode)
 
     def make_env(index):
         return lambda: Logged(
             ScarabNavEnv(world, random_start=not args.fixed_start,
                          collision_reward=args.collision_reward),
-            log, args.reward_scale, route, args.route_start_fraction, seed + 1000 * index)
+            log, args.reward_scale, starts, seed + 1000 * index)
     venv = DummyVecEnv([make_env(index) for index in range(args.num_envs)])
     venv.seed(seed)
     model = build_peer(name, venv, seed)
@@ -229,7 +229,8 @@ def run_macn(world, seed, args) -> dict:
 def table(cells, args) -> str:
     """Markdown comparison, one row per peer (mean ± std across seeds)."""
     starts = 'fixed start' if args.fixed_start else (
-        f'random starts, {args.route_start_fraction:g} of them on the route')
+        f'random starts, {args.route_start_fraction:g} of them on the route and '
+        f'{args.reverse_start_fraction:g} reversed')
     lines = [f'{args.world}: {args.steps} env steps per run, {args.num_envs} envs, seeds '
              f'{args.seeds}, rewards x {args.reward_scale}, collision reward '
              f'{args.collision_reward:g}, {starts}; evaluation: {args.eval_episodes} '
@@ -245,13 +246,15 @@ def table(cells, args) -> str:
     return '\n'.join(lines) + '\n'
 
 
-ENV_SETTINGS = ('route_start_fraction', 'collision_reward', 'random_start')
+ENV_SETTINGS = ('route_start_fraction', 'reverse_start_fraction', 'collision_reward',
+                'random_start')
 """The training-env settings every peer shares with ``macn_train`` (the reward scale too)."""
 
 
 def env_settings(args) -> dict:
     """Return the env settings of this comparison as :class:`TrainSettings` keys."""
     return {'route_start_fraction': args.route_start_fraction,
+            'reverse_start_fraction': args.reverse_start_fraction,
             'collision_reward': args.collision_reward, 'random_start': not args.fixed_start,
             'a2c': {**args.preset.a2c.to_dict(), 'reward_scale': args.reward_scale}}
 
@@ -260,8 +263,9 @@ def resolve_env_settings(args) -> None:
     """Fill the env flags that were not given from the world's ``macn_train`` preset."""
     preset = default_preset(args.world)
     args.preset = load_preset(preset) if preset is not None else TrainSettings(world=args.world)
-    if args.route_start_fraction is None:
-        args.route_start_fraction = args.preset.route_start_fraction
+    for name in ('route_start_fraction', 'reverse_start_fraction'):
+        if getattr(args, name) is None:
+            setattr(args, name, getattr(args.preset, name))
     if args.collision_reward is None:
         args.collision_reward = args.preset.collision_reward
     if args.reward_scale is None:
@@ -285,6 +289,9 @@ def main(argv=None) -> int:
     parser.add_argument('--route-start-fraction', type=float,
                         help='share of training episodes started on the route (default: '
                         "the preset's)")
+    parser.add_argument('--reverse-start-fraction', type=float,
+                        help='share of training episodes started in the start region turned '
+                        "round (default: the preset's)")
     parser.add_argument('--fixed-start', action='store_true',
                         help="train from the world's fixed start instead of its start region")
     parser.add_argument('--collision-reward', type=float,

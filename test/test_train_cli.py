@@ -110,6 +110,8 @@ def test_eval_of_the_shipped_weights_prints_json(world, capsys, tmp_path):
     (['--world', 'atlantis'], 'unknown world'),
     (['--variant', 'dqn'], 'unknown variant'),
     (['--num-envs', '0'], 'num_envs'),
+    (['--set', 'reverse_start_fraction=1.5'], 'reverse_start_fraction must be in [0, 1]'),
+    (['--set', 'route_start_fraction=0.5', '--set', 'reverse_start_fraction=0.6'], 'at most 1'),
 ])
 def test_bad_training_requests_fail_in_one_line(arguments, message, tmp_path, capsys):
     assert train.main(['--episodes', '1', '--out', str(tmp_path / 'x'), '--no-progress']
@@ -231,3 +233,21 @@ def test_set_overrides_preset_keys_and_refuses_unknown_ones(tmp_path, capsys):
         assert train.main(TINY + ['--out', str(tmp_path / 'bad'), '--set', bad]) == 2
         assert reason in capsys.readouterr().err
     assert not (tmp_path / 'bad').exists()
+
+
+def test_reversed_starts_train_and_stay_out_of_the_rolling_figures(tmp_path):
+    settings = replace(TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), world='circuit2',
+                       episodes=8, num_envs=2, route_start_fraction=0.0,
+                       reverse_start_fraction=0.5, rolling_window=100)
+    run = TrainingRun(settings, tmp_path / 'reversed', resume=False, command='test')
+    while not run.done():
+        run.step()
+    run.finish()
+    rows = _rows(tmp_path / 'reversed' / 'episodes.csv')
+    assert {row['route_start'] for row in rows} == {'0', '1'}  # seed 0 draws both kinds
+    counted = []
+    for row in rows:
+        if row['route_start'] == '0':
+            counted.append(float(row['reward']))
+        assert float(row['rolling_reward']) == pytest.approx(
+            sum(counted) / len(counted) if counted else 0.0, abs=1e-3)

@@ -1,7 +1,7 @@
 """TrainingEnv, the simulator in the trainer's form: the reset / step contract, outcome queue."""
 
 from macn_nav.training.env import TrainingEnv
-from macn_nav.training.starts import RouteStarts
+from macn_nav.training.starts import StartCurriculum
 import numpy as np
 import pytest
 from sim_bridge.env import VectorScarabEnv
@@ -13,8 +13,7 @@ STEPS = 3  # episode cap: every episode times out within a few steps
 
 def _env(route_fraction=0.0, demonstration_fraction=0.0, num_envs=2):
     simulator = VectorScarabEnv('circuit', num_envs, max_steps=STEPS)
-    starts = RouteStarts(WORLD.route, goal_margin=WORLD.goal.radius + 0.3)
-    return TrainingEnv(simulator, starts, route_fraction, demonstration_fraction)
+    return TrainingEnv(simulator, StartCurriculum(WORLD, route_fraction), demonstration_fraction)
 
 
 @pytest.fixture
@@ -28,11 +27,11 @@ def env():
 def test_reset_gives_one_observation_row_per_env_repeatably_with_the_seed(env):
     observations = env.reset(seed=4)
     assert observations.shape == (2, 100) and observations.dtype == np.float32
-    flags = env.route_started.copy(), env.demonstrating.copy()
+    flags = env.curriculum_started.copy(), env.demonstrating.copy()
     poses = env.env.batch.poses.copy()
     assert np.array_equal(env.reset(seed=4), observations)
     assert np.array_equal(env.env.batch.poses, poses)
-    assert np.array_equal(env.route_started, flags[0])
+    assert np.array_equal(env.curriculum_started, flags[0])
     assert np.array_equal(env.demonstrating, flags[1])
     assert env.outcomes == []
 
@@ -44,8 +43,8 @@ def test_a_route_start_is_the_seeded_draw_of_route_starts():
         rng = np.random.default_rng(9)
         for index in range(env.num_envs):
             rng.random()  # the route-start decision is drawn first
-            assert tuple(env.env.batch.poses[index]) == env.route_starts.sample(rng)
-        assert env.route_started.all() and not env.demonstrating.any()
+            assert tuple(env.env.batch.poses[index]) == env.starts.route.sample(rng)
+        assert env.curriculum_started.all() and not env.demonstrating.any()
     finally:
         env.close()
 
@@ -56,7 +55,7 @@ def test_without_route_starts_every_episode_begins_at_the_world_start():
         env.reset(seed=0)
         start = (WORLD.start.x, WORLD.start.y, WORLD.start.yaw)
         assert all(tuple(pose) == pytest.approx(start) for pose in env.env.batch.poses)
-        assert not env.route_started.any() and env.demonstrating.all()
+        assert not env.curriculum_started.any() and env.demonstrating.all()
     finally:
         env.close()
 
@@ -65,7 +64,7 @@ def test_step_queues_each_ended_episode_and_gives_the_trainer_its_final_observat
     env.reset(seed=1)
     expected = []
     for _ in range(2 * STEPS):
-        began = list(zip(env.route_started.tolist(), env.demonstrating.tolist()))
+        began = list(zip(env.curriculum_started.tolist(), env.demonstrating.tolist()))
         observations, rewards, terminated, truncated, info = env.step(np.zeros(2, dtype=int))
         assert observations.shape == (2, 100) and rewards.shape == (2,)
         assert set(info) == {'final_obs', '_final_obs'}

@@ -1,9 +1,10 @@
-"""RouteStarts: poses on the route, heading along it, drawn deterministically from the seed."""
+"""The start curriculum: route starts on the route, reversed starts, the draw that picks one."""
 
+from dataclasses import replace
 import math
 
 from macn_nav.training.settings import TrainError
-from macn_nav.training.starts import RouteStarts
+from macn_nav.training.starts import RouteStarts, StartCurriculum
 import numpy as np
 import pytest
 from sim_bridge.worlds import get_world
@@ -61,3 +62,55 @@ def _closest(a, b, p):
 def test_a_route_that_cannot_give_starts_is_refused(route, margin, message):
     with pytest.raises(TrainError, match=message):
         RouteStarts(route, goal_margin=margin)
+
+
+def test_without_fractions_the_curriculum_draws_nothing_and_leaves_the_world_start():
+    curriculum = StartCurriculum(get_world('circuit2'))
+    rng = np.random.default_rng(0)
+    assert curriculum.draw(rng) is None and not curriculum.every_episode
+    assert rng.random() == np.random.default_rng(0).random()  # the stream is untouched
+
+
+def test_a_reversed_start_is_a_start_region_pose_turned_round():
+    world = get_world('circuit2')
+    curriculum = StartCurriculum(world, reverse_fraction=1.0)
+    assert curriculum.every_episode
+    rng, replay = np.random.default_rng(5), np.random.default_rng(5)
+    for _ in range(50):
+        x, y, yaw = curriculum.draw(rng)
+        replay.random()  # the draw that picks the kind of start comes first
+        region_x, region_y, region_yaw = world.start_region.sample(replay)
+        assert (x, y) == (region_x, region_y)
+        assert -math.pi <= yaw <= math.pi
+        assert math.cos(yaw - region_yaw) == pytest.approx(-1.0)
+        assert math.sin(yaw) < -0.9  # circuit2's region heads north: reversed, south
+
+
+def test_the_fractions_split_the_episodes_between_route_reversed_and_world_starts():
+    world = get_world('circuit2')
+    curriculum = StartCurriculum(world, route_fraction=0.2, reverse_fraction=0.3)
+    rng = np.random.default_rng(1)
+    kinds = {'route': 0, 'reversed': 0, 'world': 0}
+    for _ in range(4000):
+        pose = curriculum.draw(rng)
+        if pose is None:
+            kinds['world'] += 1
+        else:
+            kinds['reversed' if math.sin(pose[2]) < -0.5 else 'route'] += 1
+    # Route starts on circuit2 head north or east, never south.
+    assert kinds['route'] / 4000 == pytest.approx(0.2, abs=0.03)
+    assert kinds['reversed'] / 4000 == pytest.approx(0.3, abs=0.03)
+    assert kinds['world'] / 4000 == pytest.approx(0.5, abs=0.03)
+
+
+@pytest.mark.parametrize('world, route, reverse, message', [
+    ('circuit2', 0.6, 0.5, 'at most 1'),
+    ('map', 0.0, 0.5, 'no start region'),
+    ('map', 0.5, 0.0, 'no route'),
+])
+def test_a_curriculum_the_world_cannot_give_is_refused(world, route, reverse, message):
+    spec = get_world('circuit2')
+    if world == 'map':  # a map world: neither a route nor a start region
+        spec = replace(spec, route=(), start_region=None)
+    with pytest.raises(TrainError, match=message):
+        StartCurriculum(spec, route, reverse)

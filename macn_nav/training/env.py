@@ -1,8 +1,8 @@
-"""The simulator as the A2C trainer steps it: episode outcomes queued, route starts drawn."""
+"""The simulator as the A2C trainer steps it: episode outcomes queued, curriculum starts drawn."""
 
 from typing import List, Optional
 
-from macn_nav.training.starts import RouteStarts
+from macn_nav.training.starts import StartCurriculum
 import numpy as np
 from sim_bridge.env import VectorScarabEnv
 
@@ -14,30 +14,28 @@ class TrainingEnv:
     The trainer wants ``info['final_obs']`` (rows per env, masked by ``info['_final_obs']``);
     the simulator gives a list of per-env dicts with ``final_observation``. The outcome of each
     ended episode ('goal', 'collision', 'timeout') is queued in env order, the order in which
-    the trainer reports the episodes, with whether it began at a route start and whether the
-    teacher drove it. With ``route_starts``, a ``route_fraction`` share of the episodes start at
-    a route point; a ``demonstration_fraction`` share is marked ``demonstrating`` (both drawn
-    from ``seed``).
+    the trainer reports the episodes, with whether it began at a curriculum start (a route
+    point or a reversed start, drawn by ``starts``) and whether the teacher drove it; a
+    ``demonstration_fraction`` share is marked ``demonstrating`` (both drawn from ``seed``).
     """
 
     metadata = {'autoreset_mode': 'same-step'}
 
-    def __init__(self, env: VectorScarabEnv, route_starts: Optional[RouteStarts] = None,
-                 route_fraction: float = 0.0, demonstration_fraction: float = 0.0):
+    def __init__(self, env: VectorScarabEnv, starts: Optional[StartCurriculum] = None,
+                 demonstration_fraction: float = 0.0):
         self.env = env
         self.num_envs = env.num_envs
         self.outcomes: List[tuple] = []
-        self.route_starts, self.route_fraction = route_starts, route_fraction
+        self.starts = starts
         self.demonstration_fraction = demonstration_fraction
         self.rng = np.random.default_rng(0)
-        self.route_started = np.zeros(self.num_envs, dtype=bool)
+        self.curriculum_started = np.zeros(self.num_envs, dtype=bool)
         self.demonstrating = np.zeros(self.num_envs, dtype=bool)
 
     def _begin_episode(self, observations, index):
-        self.route_started[index] = (self.route_starts is not None
-                                     and self.rng.random() < self.route_fraction)
-        if self.route_started[index]:
-            pose = self.route_starts.sample(self.rng)
+        pose = self.starts.draw(self.rng) if self.starts is not None else None
+        self.curriculum_started[index] = pose is not None
+        if pose is not None:
             observations[index] = self.env.batch.reset_one(index, {'start': pose})[0]
         self.demonstrating[index] = (self.demonstration_fraction > 0.0
                                      and self.rng.random() < self.demonstration_fraction)
@@ -56,7 +54,7 @@ class TrainingEnv:
         finals = [info.get('final_observation') for info in infos]
         for index, info in enumerate(infos):
             if info['outcome'] is not None:
-                self.outcomes.append((index, info['outcome'], bool(self.route_started[index]),
+                self.outcomes.append((index, info['outcome'], bool(self.curriculum_started[index]),
                                       bool(self.demonstrating[index])))
                 self._begin_episode(observations, index)
         return observations, rewards, terminated, truncated, {

@@ -29,7 +29,7 @@ from macn_nav.tasks import TASKS, world_options
 from macn_nav.training.curves import plot_learning_curves, read_rows, write_rows
 from macn_nav.training.env import TrainingEnv
 from macn_nav.training.settings import TrainError, TrainSettings
-from macn_nav.training.starts import RouteStarts
+from macn_nav.training.starts import StartCurriculum
 import numpy as np
 from sim_bridge.env import VectorScarabEnv
 from sim_bridge.scripted import PathTeacher
@@ -105,20 +105,20 @@ class TrainingRun:
         if not resume and (directory / STATE_FILE).exists():
             raise TrainError(f'{directory} already holds a run; pass --resume to continue it '
                              'or choose another --out')
-        directory.mkdir(parents=True, exist_ok=True)
         simulator = VectorScarabEnv(settings.world, settings.num_envs, self.action_set,
                                     self.scan_spec, randomization=settings.randomization,
                                     random_start=settings.random_start,
                                     max_steps=settings.episode_steps,
                                     world_options=world_options(settings),
                                     collision_reward=settings.collision_reward)
-        route = None
-        if settings.route_start_fraction > 0.0:
-            world = simulator.batch.world
-            if not world.route:
-                raise TrainError(f'world {world.name} has no route for route starts')
-            route = RouteStarts(world.route, goal_margin=getattr(world.goal, 'radius', 0.5) + 0.3)
-        self.env = TrainingEnv(simulator, route, settings.route_start_fraction,
+        try:
+            self.starts = StartCurriculum(simulator.batch.world, settings.route_start_fraction,
+                                          settings.reverse_start_fraction)
+        except TrainError:
+            simulator.close()
+            raise
+        directory.mkdir(parents=True, exist_ok=True)
+        self.env = TrainingEnv(simulator, self.starts,
                                settings.demonstration_fraction if self.imitating else 0.0)
         # A resumed session reseeds the envs past the episodes already played, so it does not
         # replay the first session's starts.
@@ -210,17 +210,18 @@ class TrainingRun:
                                          purge_step=self.progress.episodes + 1)
         return self._writer
 
-    def _counted(self, route_start: bool, demonstrated: bool) -> bool:
+    def _counted(self, curriculum_start: bool, demonstrated: bool) -> bool:
         """Whether an episode counts in the rolling figures (see :meth:`rolling`)."""
-        return not demonstrated and (not route_start or self.settings.route_start_fraction >= 1.0)
+        return not demonstrated and (not curriculum_start or self.starts.every_episode)
 
     def rolling(self):
         """
         ``(success rate, mean reward)`` over the last ``rolling_window`` episodes.
 
-        Route-start episodes (easier: some begin next to the goal) are left out unless every
-        episode is one, and so are the teacher's demonstrations, so the figures measure the
-        policy on the task from the world's own starts.
+        Curriculum episodes (route starts, some next to the goal, and reversed starts; the
+        ``route_start`` column of ``episodes.csv``) are left out unless every episode is one,
+        and so are the teacher's demonstrations, so the figures measure the policy on the task
+        from the world's own starts.
         """
         if not self.recent:
             return 0.0, 0.0
@@ -246,16 +247,16 @@ class TrainingRun:
         self.progress.updates += 1
         rows = []
         for episode in result.episodes:
-            env, outcome, route_start, demonstrated = self.env.outcomes.pop(0)
+            env, outcome, curriculum_start, demonstrated = self.env.outcomes.pop(0)
             if env != episode.env:
                 raise TrainError(f'episode bookkeeping out of step: env {env} vs {episode.env}')
             self.progress.episodes += 1
-            if self._counted(route_start, demonstrated):
+            if self._counted(curriculum_start, demonstrated):
                 self.recent = (self.recent + [(outcome == 'goal', episode.total_reward)])[
                     -self.settings.rolling_window:]
             success, reward = self.rolling()
             rows.append({'episode': self.progress.episodes, 'env_steps': self.progress.env_steps,
-                         'env': env, 'route_start': int(route_start),
+                         'env': env, 'route_start': int(curriculum_start),
                          'demonstrated': int(demonstrated), 'outcome': outcome,
                          'reward': episode.total_reward,
                          'length': episode.length, 'rolling_success': round(success, 4),

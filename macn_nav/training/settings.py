@@ -23,6 +23,9 @@ INITIALISATIONS = ('default', 'orthogonal')
 SCHEDULES = ('constant', 'linear')
 """Values of :attr:`TrainSettings.learning_rate_schedule`."""
 
+FRACTIONS = ('route_start_fraction', 'reverse_start_fraction', 'demonstration_fraction')
+"""The :class:`TrainSettings` shares, each in [0, 1]."""
+
 RENAMED_KEYS = {'fine_tune_learning_rate': 'a2c_phase_learning_rate'}
 """Old preset keys and their new names; an old key still works, with a deprecation warning."""
 
@@ -72,6 +75,13 @@ class TrainSettings:
     """Share of episodes that start at a uniformly drawn point of the world's ``route`` (its
     centre line from start to goal), heading along it: episodes near the goal let the goal
     reward be found and its value spread back (a start curriculum; 0 disables it)."""
+
+    reverse_start_fraction: float = 0.0
+    """Share of episodes that start in the world's start region with the heading turned by pi
+    (a start curriculum, :class:`~macn_nav.training.starts.StartCurriculum`; 0 disables it):
+    the route behind the start (circuit2's long way round, the way past the shelf) is driven
+    from the first episodes. Left out of the rolling figures like route starts; at most
+    ``1 - route_start_fraction``."""
 
     imitation_episodes: int = 0
     """Episodes at the start of the run (the imitation phase) in which a privileged teacher
@@ -149,7 +159,7 @@ class TrainSettings:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not -1e6 <= value <= 0.0:
             raise TrainError(f'collision_reward must be a number in [-1e6, 0], got {value!r}')
-        for name in ('route_start_fraction', 'demonstration_fraction'):
+        for name in FRACTIONS:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                     not 0.0 <= value <= 1.0:
