@@ -16,7 +16,7 @@ from typing import List, Optional, Sequence
 
 from macn_nav.bags import (
     BagError, BagWriter, DEFAULT_TOPICS, normalize_type, QosOffer, topic_info_for, WriterOptions)
-from macn_nav.nodes.runner import stopping_on_signals, StopRequested
+from macn_nav.nodes.runner import flagging_signals, spin_until_stopped
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
@@ -158,9 +158,11 @@ def record(config: RecordConfig, args: Optional[List[str]] = None) -> int:
         return 2
     print(f'recording to {recorder.writer.directory}', flush=True)
     try:
-        with stopping_on_signals():
-            rclpy.spin(recorder)
-    except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
+        # The flag, not a raising handler: an exception raised inside a raw subscription's
+        # callback would kill the recorder with a traceback (see flagging_signals).
+        with flagging_signals() as stop:
+            spin_until_stopped(recorder, stop)
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         metadata = recorder.writer.close()
