@@ -205,7 +205,7 @@ def learner_figures(directory):
     counters = load_training_state(directory / 'learner_state.safetensors').counters
     lines = LearnerStore(directory).read_log()
     seconds = [line['learn_seconds'] for line in lines]
-    rollbacks = [index + 1 for index, line in enumerate(lines) if 'rolling back' in line['note']]
+    rollbacks = [index + 1 for index, line in enumerate(lines) if line['weights'] == 'rollback']
     return {'counters': counters, 'rollback_episodes': rollbacks,
             'learn_seconds_p50': float(np.median(seconds)),
             'learn_seconds_max': float(np.max(seconds)),

@@ -32,6 +32,8 @@ def test_the_anchor_follows_the_gate_and_every_update_is_anchored(tmp_path, init
     assert tuner.learn_next().publication.reason == 'rollback'
     assert same_weights(promoted, weights_of(tuner.anchor))
     assert same_weights(promoted, weights_of(tuner.policy))
+    # The log says which weights followed each episode, for counting rollbacks.
+    assert [line['weights'] for line in tuner.store.read_log()] == ['update', 'update', 'rollback']
 
 
 def test_without_the_anchor_no_second_policy_is_kept(tmp_path, initial):  # noqa: F811

@@ -9,7 +9,7 @@ queue).
 
 import json
 from pathlib import Path
-from typing import List, Tuple
+from typing import List, Optional, Tuple
 import zipfile
 
 from macn_nav.atomic import write_atomically
@@ -78,11 +78,17 @@ class LearnerStore:
             raise LearningError(f'{self.pending} is unreadable: {error}') from None
 
     def append_log(self, episode: EpisodeData, trained: bool, note: str, seconds: float,
-                   waiting: int):
-        """Add one line to ``episodes.jsonl`` (``seconds`` learning it, ``waiting`` after)."""
+                   waiting: int, weights: Optional[str] = None):
+        """
+        Add one line to ``episodes.jsonl`` (``seconds`` learning it, ``waiting`` after).
+
+        ``weights`` is the reason of the weights published after the episode (one of
+        :data:`macn_nav.events.WEIGHTS_REASONS`: ``update``, ``rollback``), None if none were.
+        """
         line = json.dumps({'version': episode.version, 'outcome': episode.outcome,
                            'total_reward': episode.total_reward, 'steps': len(episode.actions),
-                           'trained': trained, 'note': note, 'learn_seconds': seconds,
+                           'trained': trained, 'note': note, 'weights': weights,
+                           'learn_seconds': seconds,
                            'queued_after': waiting,
                            'actions': episode.actions.tolist(),
                            'scan_stamps': episode.stamps.tolist()})

@@ -172,7 +172,8 @@ class FineTuner:
             waiting = len(self._queue)
         self.save()
         self.store.append_log(episode, any(stats.applied for stats in result.updates),
-                              result.note, seconds, waiting)
+                              result.note, seconds, waiting,
+                              result.publication.reason if result.publication else None)
         return result
 
     def _learn(self, episode: EpisodeData) -> LearnResult:
