@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+SWEEP_STAMP := $(VENV)/.installed-sweep
 # The ROS wheels do not set AMENT_PREFIX_PATH; ament_index lookups need the venv prefix.
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
@@ -19,11 +20,16 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(BIN)/pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# Ray, for macn_sweep: installed by `make test` (its tests need it), not by `make demo`.
+$(SWEEP_STAMP): requirements-sweep.txt $(STAMP)
+	$(BIN)/pip install --disable-pip-version-check -q -r requirements-sweep.txt
+	touch $(SWEEP_STAMP)
+
 lint: $(STAMP)
 	$(BIN)/ament_flake8 $(LINT_PATHS)
 	$(BIN)/ament_pep257 $(LINT_PATHS)
 
-test: lint
+test: lint $(SWEEP_STAMP)
 	$(BIN)/python -m pytest test
 
 # The ROS-free core alone (no DDS, no node processes), on every core: the loop while editing.

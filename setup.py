@@ -20,6 +20,7 @@ CONSOLE_SCRIPTS = [
     'macn_train = macn_nav.cli.train:main',
     'macn_eval = macn_nav.cli.evaluate:main',
     'macn_learn_bag = macn_nav.nodes.learner_node:bag_main',
+    'macn_sweep = macn_nav.cli.sweep:main',
 ]
 
 setup(

@@ -26,6 +26,7 @@ from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.evaluation import evaluate
 from macn_nav.training.loop import train
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
+from macn_nav.training.summary import episodes_to, mean_std
 import numpy as np
 import torch
 
@@ -37,20 +38,6 @@ PAPER_TABLE_I = {  # average reward over 500 episodes after 4,000 training episo
     'ma_ac': {'circuit': -70.0, 'circuit2': 116.0, 'levine_world': 103.0},
     'ma_ac_ar': {'circuit': 462.0, 'circuit2': 818.0, 'levine_world': 513.19},
 }
-
-
-def first_reaching(rows, threshold: float = 0.9, window: int = 100):
-    """Index of the first row whose full-window rolling success reaches ``threshold``, or None."""
-    for index in range(window - 1, len(rows)):
-        if float(rows[index]['rolling_success']) >= threshold:
-            return index
-    return None
-
-
-def episodes_to(rows, threshold: float = 0.9, window: int = 100):
-    """First episode whose rolling success (over a full window) reaches ``threshold``, or None."""
-    index = first_reaching(rows, threshold, window)
-    return int(rows[index]['episode']) if index is not None else None
 
 
 def train_and_score(world, overrides: dict, directory: Path, command: str, eval_episodes: int,
@@ -92,13 +79,6 @@ def run_cell(world, variant, seed, episodes, eval_episodes, tail, out: Path,
             'episodes_to_90': episodes_to(rows), 'env_steps': run.progress.env_steps,
             'steps_per_s': run.progress.env_steps / max(wall, 1e-9),
             'csv': str(directory / 'episodes.csv')}
-
-
-def mean_std(values, digits=1):
-    values = [value for value in values if value is not None]
-    if not values:
-        return '—'
-    return f'{np.mean(values):.{digits}f} ± {np.std(values):.{digits}f}'
 
 
 def success_cells(group) -> list:

@@ -29,13 +29,14 @@ import sys
 import time
 
 # bench/ sibling module (the bench scripts run as files, so bench/ is on the path)
-from ablation import episodes_to, mean_std, report, success_cells  # noqa: I100
+from ablation import report, success_cells  # noqa: I100
 from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
 from macn_nav.atomic import write_atomically
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
 from macn_nav.training.starts import StartCurriculum
+from macn_nav.training.summary import episodes_to, mean_std
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
 from sim_bridge.worlds import get_world

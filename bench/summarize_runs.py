@@ -19,34 +19,8 @@ import json
 from pathlib import Path
 import sys
 
-# bench/ sibling module (the bench scripts run as files, so bench/ is on the path)
-from ablation import first_reaching, mean_std  # noqa: I100
-from macn_nav.checkpoint import load_checkpoint
-from macn_nav.training.curves import plot_learning_curves, read_rows
-from macn_nav.training.evaluation import evaluate
-
-
-def summarise_run(directory: Path, world: str, eval_episodes: int) -> dict:
-    """Figures of one run directory (its ``episodes.csv``, and its weights when evaluated)."""
-    rows = read_rows(directory / 'episodes.csv')
-    first = first_reaching(rows)
-    rolling = [float(row['rolling_success']) for row in rows]
-    run = {'directory': str(directory), 'episodes': len(rows),
-           'env_steps': int(rows[-1]['env_steps']) if rows else 0,
-           'episodes_to_90': int(rows[first]['episode']) if first is not None else None,
-           'steps_to_90': int(rows[first]['env_steps']) if first is not None else None,
-           'lowest_after_90': min(rolling[first:]) if first is not None else None,
-           'final_rolling_success': rolling[-1] if rows else 0.0}
-    weights = directory / 'last.safetensors'
-    if eval_episodes and weights.exists():
-        policy, _ = load_checkpoint(weights)
-        for mode, greedy in (('sampled', False), ('greedy', True)):
-            scored = evaluate(policy, world, eval_episodes, seed=0, greedy=greedy)
-            run[f'eval_{mode}'] = scored['success_rate']
-            for route in ('blocked', 'open'):  # circuit2: with and without the bookshelf
-                if f'success_rate_{route}' in scored:
-                    run[f'eval_{mode}_{route}'] = scored[f'success_rate_{route}']
-    return run
+from macn_nav.training.curves import plot_learning_curves
+from macn_nav.training.summary import mean_std, run_summary
 
 
 def row(label: str, runs: list) -> str:
@@ -78,7 +52,7 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             return 2
         groups[label] = [Path(path) for path in paths.split(',')]
-    summary = {label: [summarise_run(path, args.world, args.eval_episodes) for path in paths]
+    summary = {label: [run_summary(path, args.world, args.eval_episodes) for path in paths]
                for label, paths in groups.items()}
     print('| run | seeds | episodes to 90 % (runs reaching it) | env steps to 90 % | '
           'lowest rolling after 90 % | final rolling | eval sampled | eval greedy |')

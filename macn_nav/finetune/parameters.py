@@ -19,11 +19,11 @@ import ast
 from dataclasses import fields, is_dataclass, replace
 from functools import lru_cache
 import inspect
-from pathlib import Path
 import textwrap
 from typing import Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
 
 from macn_nav.finetune.config import LearningError
+from macn_nav.params_files import read_yaml
 import yaml
 
 Value = Union[bool, int, float, str]
@@ -167,12 +167,7 @@ def read_params_file(path, node_name: str) -> Dict[str, Value]:
 
     :raises LearningError: unreadable, not YAML, or no ``ros__parameters`` for the node.
     """
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as error:
-        raise LearningError(f'cannot read {path}: {error.strerror}') from None
-    except yaml.YAMLError as error:
-        raise LearningError(f'{path} is not valid YAML: {error}') from None
+    data = read_yaml(path, LearningError)
     sections = sorted((key for key in (data if isinstance(data, dict) else ())
                        if key == '/**' or str(key).split('/')[-1] == node_name),
                       key=lambda key: key != '/**')

@@ -1,0 +1,1 @@
+"""macn_sweep: training grids (worlds x learners x seeds) run as trials, locally or on Ray."""

@@ -1,0 +1,77 @@
+"""
+What a training run says: when it first reached 90 %, whether it held it, how its weights score.
+
+The figures every comparison reports (``bench/ablation.py``, ``bench/peers.py``,
+``bench/summarize_runs.py``, ``macn_sweep``), from the rows that ``macn_train`` and the peers
+write: the first episode and env step whose rolling success over a full 100-episode window
+reaches 0.9, the lowest rolling success after it, and the last one; and ``mean ± std`` across
+seeds as the tables print it.
+"""
+
+from pathlib import Path
+from typing import Optional
+
+from macn_nav.checkpoint import load_checkpoint
+from macn_nav.training.curves import read_rows
+from macn_nav.training.evaluation import evaluate
+import numpy as np
+
+
+def first_reaching(rows, threshold: float = 0.9, window: int = 100) -> Optional[int]:
+    """Index of the first row whose full-window rolling success reaches ``threshold``, or None."""
+    for index in range(window - 1, len(rows)):
+        if float(rows[index]['rolling_success']) >= threshold:
+            return index
+    return None
+
+
+def episodes_to(rows, threshold: float = 0.9, window: int = 100) -> Optional[int]:
+    """First episode whose rolling success (over a full window) reaches ``threshold``, or None."""
+    index = first_reaching(rows, threshold, window)
+    return int(rows[index]['episode']) if index is not None else None
+
+
+def curve_figures(rows) -> dict:
+    """
+    Episodes and env steps to 90 %, the lowest rolling success after, the final one.
+
+    ``episodes_to_90``, ``steps_to_90`` and ``lowest_after_90`` are None for a run that never
+    reached 90 %; ``episodes`` and ``env_steps`` are the run's totals.
+    """
+    first = first_reaching(rows)
+    rolling = [float(row['rolling_success']) for row in rows]
+    return {'episodes': len(rows), 'env_steps': int(rows[-1]['env_steps']) if rows else 0,
+            'episodes_to_90': int(rows[first]['episode']) if first is not None else None,
+            'steps_to_90': int(rows[first]['env_steps']) if first is not None else None,
+            'lowest_after_90': min(rolling[first:]) if first is not None else None,
+            'final_rolling_success': rolling[-1] if rows else 0.0}
+
+
+def run_summary(directory: Path, world: str, eval_episodes: int, seed: int = 0) -> dict:
+    """
+    Figures of one run directory: its ``episodes.csv``, and its ``last.safetensors`` evaluated.
+
+    With ``eval_episodes`` > 0 the weights are scored from the world's fixed start
+    (``macn_eval``'s evaluation, ``seed``), sampled (``eval_sampled``) and greedy
+    (``eval_greedy``); on circuit2 also with the bookshelf blocking and open
+    (``eval_sampled_blocked``, ...).
+    """
+    run = {'directory': str(directory), **curve_figures(read_rows(directory / 'episodes.csv'))}
+    weights = directory / 'last.safetensors'
+    if eval_episodes and weights.exists():
+        policy, _ = load_checkpoint(weights)
+        for mode, greedy in (('sampled', False), ('greedy', True)):
+            scored = evaluate(policy, world, eval_episodes, seed=seed, greedy=greedy)
+            run[f'eval_{mode}'] = scored['success_rate']
+            for route in ('blocked', 'open'):  # circuit2: with and without the bookshelf
+                if f'success_rate_{route}' in scored:
+                    run[f'eval_{mode}_{route}'] = scored[f'success_rate_{route}']
+    return run
+
+
+def mean_std(values, digits: int = 1) -> str:
+    """``'mean ± std'`` of the values that are not None (population std), or '—' if none."""
+    values = [value for value in values if value is not None]
+    if not values:
+        return '—'
+    return f'{np.mean(values):.{digits}f} ± {np.std(values):.{digits}f}'
