@@ -4,8 +4,9 @@ The standard peers on the same env as ``macn_train``: SB3 A2C / PPO, sb3-contrib
 Each peer trains on ``--num-envs`` :class:`~sim_bridge.env.ScarabNavEnv` robots (nominal
 simulator) for ``--steps`` environment steps per seed, on the env settings of the world's
 ``macn_train`` preset unless a flag says otherwise: its start distribution (random starts from
-the start region, ``--route-start-fraction`` of them on the route and
-``--reverse-start-fraction`` turned round, or ``--fixed-start``), its ``--collision-reward``
+the start region, ``--route-start-fraction`` of them on the route,
+``--reverse-start-fraction`` turned round and ``--free-start-fraction`` anywhere free, or
+``--fixed-start``), its ``--collision-reward``
 and its ``--reward-scale``; curriculum episodes are left out of the rolling success as in
 ``macn_train``. Then each is scored from the world's fixed start
 (``--eval-episodes``, sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar``
@@ -147,8 +148,10 @@ def finished_cell(directory: Path, args):
     if not path.exists():
         return None
     cell = json.loads(path.read_text())
-    # Cells written before reversed starts existed had none.
-    if {'reverse_start_fraction': 0.0, **cell.get('settings', {})} != cell_settings(args):
+    # Cells written before reversed and free starts existed had none.
+    recorded = {'reverse_start_fraction': 0.0, 'free_start_fraction': 0.0,
+                **cell.get('settings', {})}
+    if recorded != cell_settings(args):
         raise SystemExit(f'{path} was written with other settings ({cell.get("settings")}); '
                          'choose another --out')
     print(f'{directory}: finished earlier, read back', file=sys.stderr)
@@ -160,6 +163,7 @@ def cell_settings(args) -> dict:
     return {'steps': args.steps, 'num_envs': args.num_envs, 'fixed_start': args.fixed_start,
             'route_start_fraction': args.route_start_fraction,
             'reverse_start_fraction': args.reverse_start_fraction,
+            'free_start_fraction': args.free_start_fraction,
             'collision_reward': args.collision_reward, 'reward_scale': args.reward_scale,
             'eval_episodes': args.eval_episodes}
 
@@ -181,7 +185,7 @@ def run_peer(name, world, seed, args) -> dict:
         return done
 
     starts = StartCurriculum(get_world(world), args.route_start_fraction,
-                             args.reverse_start_fraction)
+                             args.reverse_start_fraction, args.free_start_fraction)
     log = EpisodeLog(all_route_starts=starts.every_episode)
 
     def make_env(index):
@@ -231,7 +235,7 @@ def table(cells, args) -> str:
     """Markdown comparison, one row per peer (mean ± std across seeds)."""
     starts = 'fixed start' if args.fixed_start else (
         f'random starts, {args.route_start_fraction:g} of them on the route and '
-        f'{args.reverse_start_fraction:g} reversed')
+        f'{args.reverse_start_fraction:g} reversed, {args.free_start_fraction:g} free')
     lines = [f'{args.world}: {args.steps} env steps per run, {args.num_envs} envs, seeds '
              f'{args.seeds}, rewards x {args.reward_scale}, collision reward '
              f'{args.collision_reward:g}, {starts}; evaluation: {args.eval_episodes} '
@@ -247,8 +251,8 @@ def table(cells, args) -> str:
     return '\n'.join(lines) + '\n'
 
 
-ENV_SETTINGS = ('route_start_fraction', 'reverse_start_fraction', 'collision_reward',
-                'random_start')
+ENV_SETTINGS = ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction',
+                'collision_reward', 'random_start')
 """The training-env settings every peer shares with ``macn_train`` (the reward scale too)."""
 
 
@@ -256,6 +260,7 @@ def env_settings(args) -> dict:
     """Return the env settings of this comparison as :class:`TrainSettings` keys."""
     return {'route_start_fraction': args.route_start_fraction,
             'reverse_start_fraction': args.reverse_start_fraction,
+            'free_start_fraction': args.free_start_fraction,
             'collision_reward': args.collision_reward, 'random_start': not args.fixed_start,
             'a2c': {**args.preset.a2c.to_dict(), 'reward_scale': args.reward_scale}}
 
@@ -264,7 +269,7 @@ def resolve_env_settings(args) -> None:
     """Fill the env flags that were not given from the world's ``macn_train`` preset."""
     preset = default_preset(args.world)
     args.preset = load_preset(preset) if preset is not None else TrainSettings(world=args.world)
-    for name in ('route_start_fraction', 'reverse_start_fraction'):
+    for name in ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction'):
         if getattr(args, name) is None:
             setattr(args, name, getattr(args.preset, name))
     if args.collision_reward is None:
@@ -293,6 +298,9 @@ def main(argv=None) -> int:
     parser.add_argument('--reverse-start-fraction', type=float,
                         help='share of training episodes started in the start region turned '
                         "round (default: the preset's)")
+    parser.add_argument('--free-start-fraction', type=float,
+                        help='share of training episodes started anywhere on the free floor '
+                        "(default: the preset's)")
     parser.add_argument('--fixed-start', action='store_true',
                         help="train from the world's fixed start instead of its start region")
     parser.add_argument('--collision-reward', type=float,

@@ -4,7 +4,7 @@ from dataclasses import replace
 import math
 
 from macn_nav.training.settings import TrainError
-from macn_nav.training.starts import RouteStarts, StartCurriculum
+from macn_nav.training.starts import FreeStarts, RouteStarts, StartCurriculum
 import numpy as np
 import pytest
 from sim_bridge.worlds import get_world
@@ -86,31 +86,77 @@ def test_a_reversed_start_is_a_start_region_pose_turned_round():
         assert math.sin(yaw) < -0.9  # circuit2's region heads north: reversed, south
 
 
-def test_the_fractions_split_the_episodes_between_route_reversed_and_world_starts():
+def test_the_fractions_split_the_episodes_between_route_reversed_free_and_world_starts():
     world = get_world('circuit2')
-    curriculum = StartCurriculum(world, route_fraction=0.2, reverse_fraction=0.3)
+    curriculum = StartCurriculum(world, route_fraction=0.2, reverse_fraction=0.3,
+                                 free_fraction=0.1)
     rng = np.random.default_rng(1)
-    kinds = {'route': 0, 'reversed': 0, 'world': 0}
+    kinds = {'route': 0, 'reversed': 0, 'free': 0, 'world': 0}
     for _ in range(4000):
         pose = curriculum.draw(rng)
         if pose is None:
             kinds['world'] += 1
+        elif abs(pose[0] - 0.65) > 0.05 and abs(pose[1] - 2.5) > 1e-9:
+            kinds['free'] += 1  # neither on the route nor in the (reversed) start region
         else:
             kinds['reversed' if math.sin(pose[2]) < -0.5 else 'route'] += 1
-    # Route starts on circuit2 head north or east, never south.
+    # Route starts on circuit2 head north or east, never south; free starts rarely land on
+    # the route's lines (a few per cent of them go to 'route' or 'reversed').
     assert kinds['route'] / 4000 == pytest.approx(0.2, abs=0.03)
     assert kinds['reversed'] / 4000 == pytest.approx(0.3, abs=0.03)
-    assert kinds['world'] / 4000 == pytest.approx(0.5, abs=0.03)
+    assert kinds['free'] / 4000 == pytest.approx(0.1, abs=0.02)
+    assert kinds['world'] / 4000 == pytest.approx(0.4, abs=0.03)
 
 
-@pytest.mark.parametrize('world, route, reverse, message', [
-    ('circuit2', 0.6, 0.5, 'at most 1'),
-    ('map', 0.0, 0.5, 'no start region'),
-    ('map', 0.5, 0.0, 'no route'),
+def test_free_starts_keep_clear_of_every_obstacle_and_the_goal_and_cover_the_floor():
+    world = get_world('circuit2')
+    free = FreeStarts(world)
+    poses = _samples(free, 2, 3000)
+    assert all(free.clearance_at(x, y) >= 0.35 for x, y, _ in poses)
+    # Hand-checked distances: the start is 0.65 m from the west wall; inside the island, 0.
+    assert free.clearance_at(0.65, 1.25) == pytest.approx(0.65)
+    assert free.clearance_at(2.0, 1.5) == 0.0
+    x, y = poses[:, 0], poses[:, 1]
+    assert not ((x > 2.3 - 0.35) & (x < 2.65 + 0.35) & (y > 2.0 - 0.35)).any()  # the shelf
+    assert not ((abs(x - 3.8) < 0.9) & (abs(y - 2.5) < 0.9)).any()  # the goal, 0.5 m out
+    for hallway in ((x < 1.3), (y < 1.0), (x > 3.3), (y > 2.0)):  # west, south, east, north
+        assert hallway.mean() > 0.05
+    assert abs(poses[:, 2]).max() <= math.pi and np.ptp(poses[:, 2]) > 6.0
+
+
+def test_a_world_without_free_floor_refuses_free_starts():
+    narrow = replace(get_world('circuit2'), goal=get_world('circuit2').goal._replace(radius=9.0))
+    with pytest.raises(TrainError, match='no free start'):
+        FreeStarts(narrow, draws=200).sample(np.random.default_rng(0))
+    with pytest.raises(TrainError, match='clearance'):
+        FreeStarts(get_world('circuit2'), clearance=0.1)
+
+
+@pytest.mark.parametrize('world, route, reverse, free, message', [
+    ('circuit2', 0.6, 0.5, 0.0, 'at most 1'),
+    ('circuit2', 0.6, 0.3, 0.2, 'at most 1'),
+    ('map', 0.0, 0.5, 0.0, 'no start region'),
+    ('map', 0.5, 0.0, 0.0, 'no route'),
 ])
-def test_a_curriculum_the_world_cannot_give_is_refused(world, route, reverse, message):
+def test_a_curriculum_the_world_cannot_give_is_refused(world, route, reverse, free, message):
     spec = get_world('circuit2')
     if world == 'map':  # a map world: neither a route nor a start region
         spec = replace(spec, route=(), start_region=None)
     with pytest.raises(TrainError, match=message):
-        StartCurriculum(spec, route, reverse)
+        StartCurriculum(spec, route, reverse, free)
+
+
+def test_a_free_start_begins_clear_with_the_shelf_in_place():
+    from sim_bridge.env import ScarabNavEnv
+    env = ScarabNavEnv('circuit2')
+    free = FreeStarts(env.world)
+    rng = np.random.default_rng(4)
+    try:
+        for _ in range(25):
+            observation, _ = env.reset(seed=0, options={'start': free.sample(rng),
+                                                        'blocker': True})
+            # One step straight on (action 2: no turn) ends nothing: no start touches a wall.
+            _, _, terminated, truncated, info = env.step(2)
+            assert not terminated and not truncated, info
+    finally:
+        env.close()

@@ -113,7 +113,8 @@ class TrainingRun:
                                     collision_reward=settings.collision_reward)
         try:
             self.starts = StartCurriculum(simulator.batch.world, settings.route_start_fraction,
-                                          settings.reverse_start_fraction)
+                                          settings.reverse_start_fraction,
+                                          settings.free_start_fraction)
         except TrainError:
             simulator.close()
             raise

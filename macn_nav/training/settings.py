@@ -23,7 +23,8 @@ INITIALISATIONS = ('default', 'orthogonal')
 SCHEDULES = ('constant', 'linear')
 """Values of :attr:`TrainSettings.learning_rate_schedule`."""
 
-FRACTIONS = ('route_start_fraction', 'reverse_start_fraction', 'demonstration_fraction')
+FRACTIONS = ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction',
+             'demonstration_fraction')
 """The :class:`TrainSettings` shares, each in [0, 1]."""
 
 RENAMED_KEYS = {'fine_tune_learning_rate': 'a2c_phase_learning_rate'}
@@ -80,8 +81,14 @@ class TrainSettings:
     """Share of episodes that start in the world's start region with the heading turned by pi
     (a start curriculum, :class:`~macn_nav.training.starts.StartCurriculum`; 0 disables it):
     the route behind the start (circuit2's long way round, the way past the shelf) is driven
-    from the first episodes. Left out of the rolling figures like route starts; at most
-    ``1 - route_start_fraction``."""
+    from the first episodes. Left out of the rolling figures like route starts."""
+
+    free_start_fraction: float = 0.0
+    """Share of episodes that start anywhere on the world's free floor, at least 0.35 m from
+    every obstacle (the blocker counted) and 0.5 m outside the goal, heading uniform
+    (exploring starts, :class:`~macn_nav.training.starts.FreeStarts`; 0 disables it): every
+    place and heading is visited without a drawn path. Left out of the rolling figures; the
+    three start shares add up to at most 1."""
 
     imitation_episodes: int = 0
     """Episodes at the start of the run (the imitation phase) in which a privileged teacher
