@@ -26,8 +26,8 @@ import pytest
 import yaml
 
 SWEEP = [sys.executable, '-m', 'macn_nav.cli.sweep']
-# Two variants x two seeds of 60 env steps (2 envs, 30-step episodes): a few seconds each.
-TINY = {'worlds': ['circuit'], 'variants': ['ma_ac_ar', 'ac'], 'seeds': [0, 1], 'steps': 60,
+# Two variants x two seeds of 240 env steps (2 envs, 30-step episodes): seconds each.
+TINY = {'worlds': ['circuit'], 'variants': ['ma_ac_ar', 'ac'], 'seeds': [0, 1], 'steps': 240,
         'num_envs': 2, 'set': {'episode_steps': 30}, 'eval_episodes': 1}
 TAG = 'MACN_SWEEP_TEST_TAG'
 
@@ -176,7 +176,20 @@ def test_the_socket_check_flags_a_socket_on_every_interface_and_passes_loopback(
     assert sorted(address for _, _, address in found) == ['0.0.0.0', '::']
 
 
-def _wait_gone(tag, timeout=60.0):
+def _running_trials(tag):
+    """List the tagged processes that are running a trial (Ray's ``ray::trial_task`` title)."""
+    running = []
+    for pid in _tagged(tag):
+        try:
+            title = Path(f'/proc/{pid}/cmdline').read_bytes()
+        except OSError:
+            continue
+        if title.startswith(b'ray::trial_task'):
+            running.append(pid)
+    return running
+
+
+def _wait_gone(tag, timeout=120.0):
     deadline = time.monotonic() + timeout
     while _tagged(tag) and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -224,7 +237,12 @@ def test_a_local_ray_sweep_stays_on_loopback_equals_plain_runs_and_resumes_after
         time.sleep(0.2)
     first.send_signal(signal.SIGKILL)
     first.wait()
-    assert _wait_gone(tag) == []  # Ray's processes end with the driver that started them
+    # The trial that was running dies with its raylet, so nothing races the rerun into its
+    # directory; Ray's agents may linger a few seconds more (the fixture waits for them).
+    deadline = time.monotonic() + 60
+    while _running_trials(tag) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _running_trials(tag) == []
     finished = {result: result.stat().st_mtime_ns for result in results if result.exists()}
     assert 1 <= len(finished) < len(results)
 
@@ -242,7 +260,7 @@ def test_a_local_ray_sweep_stays_on_loopback_equals_plain_runs_and_resumes_after
                   for seed in TINY['seeds']]:
         plain = tmp_path / 'plain' / trial.learner / str(trial.seed)
         assert train.main(['--world', 'circuit', '--variant', trial.learner, '--seed',
-                           str(trial.seed), '--steps', '60', '--num-envs', '2', '--set',
+                           str(trial.seed), '--steps', '240', '--num-envs', '2', '--set',
                            'episode_steps=30', '--out', str(plain), '--no-progress']) == 0
         assert _rows(trial.directory(out) / 'episodes.csv') == _rows(plain / 'episodes.csv')
 
@@ -270,9 +288,17 @@ def test_a_sweep_on_a_two_node_loopback_cluster_uses_both_nodes(tmp_path, tag, m
         assert len({result['node'] for result in summary['results']}) == 2
         plain = tmp_path / 'plain'
         assert train.main(['--world', 'circuit', '--variant', 'ac', '--seed', '1', '--steps',
-                           '60', '--num-envs', '2', '--set', 'episode_steps=30', '--out',
+                           '240', '--num-envs', '2', '--set', 'episode_steps=30', '--out',
                            str(plain), '--no-progress']) == 0
-        assert _rows(Trial('circuit', 'ac', 1).directory(out) / 'episodes.csv') == _rows(
-            plain / 'episodes.csv')
+        lost = Trial('circuit', 'ac', 1).directory(out)
+        assert _rows(lost / 'episodes.csv') == _rows(plain / 'episodes.csv')
+        # Resume on the cluster: a trial whose result is gone runs again, the other is read.
+        (lost / 'trial.json').unlink()
+        again = subprocess.run([*SWEEP, str(path), '--out', str(out), '--address',
+                                cluster.address], env=_env(tag), capture_output=True, text=True)
+        results = json.loads(again.stdout.strip().splitlines()[-1])['results']
+        assert again.returncode == 0
+        assert [bool(result.get('read_back')) for result in results] == [True, False]
+        assert _rows(lost / 'episodes.csv') == _rows(plain / 'episodes.csv')
     finally:
         cluster.shutdown()

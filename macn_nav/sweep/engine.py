@@ -34,6 +34,9 @@ SINGLE_MACHINE = 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER'
 WORKER_NICENESS = 'RAY_worker_niceness'
 """Ray's setting of its workers' niceness (15 unless set)."""
 
+GCS_REQUEST_TIMEOUT = 'RAY_gcs_server_request_timeout_seconds'
+"""Ray's timeout of a request to its GCS in seconds (60 unless set)."""
+
 
 class SweepError(RuntimeError):
     """A sweep that cannot start: no Ray, no cluster at the address."""
@@ -63,6 +66,9 @@ def start_ray(address: Optional[str], num_cpus: Optional[int]):
         # Ray starts its workers at niceness 15, behind any other work on the machine; a
         # trial is the machine's work here.
         os.environ[WORKER_NICENESS] = '0'
+        # When the driver is SIGKILLed its agents outlive it by this long, trying to tell
+        # the dead GCS (60 s unless set); on one machine 15 s is ample for a live one.
+        os.environ[GCS_REQUEST_TIMEOUT] = '15'
     try:
         import ray
     except ImportError:
