@@ -21,7 +21,7 @@ import uuid
 
 from macn_nav.cli import sweep, train
 from macn_nav.sweep.engine import on_loopback, SINGLE_MACHINE, WORKER_NICENESS
-from macn_nav.sweep.grid import grid_from_dict, GridError, Trial
+from macn_nav.sweep.grid import grid_from_dict, GridError, load_grid, Trial
 import pytest
 import yaml
 
@@ -81,6 +81,13 @@ def test_a_bad_override_or_grid_file_fails_before_any_trial(tmp_path, capsys):
     assert sweep.main([str(tmp_path / 'broken.yaml'), '--out', str(tmp_path / 'out')]) == 2
     assert 'not valid YAML' in capsys.readouterr().err
     assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.parametrize('name, trials', [('sweep_table1.yaml', 60), ('sweep_peers.yaml', 27)])
+def test_the_shipped_grids_are_runnable(name, trials):
+    grid = load_grid(Path(__file__).parents[1] / 'params' / name)
+    sweep.check_recipes(grid)
+    assert len(grid.trials()) == trials
 
 
 @pytest.mark.parametrize('address, local', [
