@@ -33,7 +33,7 @@ test: lint $(SWEEP_STAMP)
 	$(BIN)/python -m pytest test
 
 # The ROS-free core alone (no DDS, no node processes), on every core: the loop while editing.
-unit: $(STAMP)
+unit: $(SWEEP_STAMP)
 	$(BIN)/python -m pytest test -m 'not ros' -n auto
 
 # The simulated robot driven by the shipped circuit weights, recorded to an MCAP bag.
