@@ -309,3 +309,19 @@ def test_a_sweep_on_a_two_node_loopback_cluster_uses_both_nodes(tmp_path, tag, m
         assert _rows(lost / 'episodes.csv') == _rows(plain / 'episodes.csv')
     finally:
         cluster.shutdown()
+
+
+def test_a_peer_trial_runs_bench_peers_on_the_grid_env_settings(tmp_path, capsys):
+    pytest.importorskip('stable_baselines3', reason='the peers are optional '
+                        '(requirements-peers.txt)')
+    grid = {'worlds': ['circuit'], 'peers': ['ppo'], 'seeds': [0], 'steps': 256,
+            'num_envs': 2, 'set': {'collision_reward': -50}, 'eval_episodes': 1}
+    out = tmp_path / 'out'
+    assert sweep.main([str(_grid_file(tmp_path, grid)), '--out', str(out), '--sequential']) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])['results'][0]
+    assert result['status'] == 'ok' and result['episodes'] > 0
+    directory = Trial('circuit', 'peer_ppo', 0).directory(out)
+    cell = json.loads((directory / 'peers' / 'circuit' / 'ppo' / 'seed_0' / 'cell.json')
+                      .read_text())
+    assert cell['settings']['collision_reward'] == -50  # the env setting reached the peer
+    assert len(_rows(directory / 'episodes.csv')) == result['episodes']
