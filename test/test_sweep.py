@@ -90,6 +90,19 @@ def test_the_shipped_grids_are_runnable(name, trials):
     assert len(grid.trials()) == trials
 
 
+def test_an_address_where_no_cluster_listens_is_refused_at_once(tmp_path, capsys):
+    with socket.socket() as free:  # a port nothing listens on
+        free.bind(('127.0.0.1', 0))
+        port = free.getsockname()[1]
+    path = _grid_file(tmp_path, TINY)
+    for address, message in ((f'127.0.0.1:{port}', 'no Ray cluster at'),
+                             ('127.0.0.1', 'HOST:PORT')):
+        assert sweep.main([str(path), '--out', str(tmp_path / 'out'), '--address',
+                           address]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()
+
+
 @pytest.mark.parametrize('address, local', [
     (None, True), ('127.0.0.1:6379', True), ('localhost:1', True), ('[::1]:6379', True),
     ('auto', False), ('10.0.0.5:6379', False), ('head.cluster:6379', False)])

@@ -18,6 +18,7 @@ address on loopback (a cluster started on this machine) is joined the same way.
 import ipaddress
 import os
 from pathlib import Path
+import socket
 import sys
 from typing import Callable, Dict, List, Optional
 
@@ -57,6 +58,17 @@ def on_loopback(address: Optional[str]) -> bool:
         return False
 
 
+def _reachable(address: str, timeout: float = 5.0) -> None:
+    """Refuse an address where nothing listens (``ray.init`` would retry it for minutes)."""
+    host, colon, port = address.rpartition(':')
+    if not colon or not port.isdigit():
+        raise SweepError(f'--address wants auto or HOST:PORT, got {address!r}')
+    try:
+        socket.create_connection((host.strip('[]'), int(port)), timeout=timeout).close()
+    except OSError as error:
+        raise SweepError(f'no Ray cluster at {address}: {error.strerror or error}') from None
+
+
 def start_ray(address: Optional[str], num_cpus: Optional[int]):
     """Start a local Ray on loopback (``address`` None) or join a cluster; returns ``ray``."""
     local = on_loopback(address)
@@ -69,6 +81,8 @@ def start_ray(address: Optional[str], num_cpus: Optional[int]):
         # When the driver is SIGKILLed its agents outlive it by this long, trying to tell
         # the dead GCS (60 s unless set); on one machine 15 s is ample for a live one.
         os.environ[GCS_REQUEST_TIMEOUT] = '15'
+    if address not in (None, 'auto'):
+        _reachable(address)
     try:
         import ray
     except ImportError:
