@@ -43,20 +43,21 @@ def test_scans_follow_the_spec_and_the_robot_moves_on_cmd_vel(launch, ros_node):
     commands = ros_node.node.create_publisher(Twist, 'cmd_vel', 1)
     forward = Twist()
     forward.linear.x = 0.2
-    count = len(odoms)
+    # Under load discovery can take longer than any fixed number of odometry messages:
+    # wait for the sim's subscription to match, then until the robot has moved.
+    assert ros_node.spin_until(lambda: commands.get_subscription_count() >= 1, timeout=20.0)
 
     def driven():
         commands.publish(forward)
-        return len(odoms) >= count + 10
+        moved = odoms[-1].pose.pose.position
+        return math.hypot(moved.x - start.x, moved.y - start.y) > 0.05
     assert ros_node.spin_until(driven, timeout=20.0)
-    moved = odoms[-1].pose.pose.position
-    assert math.hypot(moved.x - start.x, moved.y - start.y) > 0.05
-    # No new command: the base's own timeout (0.5 s of sim time) stops the robot.
-    ros_node.spin_for(1.0)
+    # No new command: the base's own timeout (0.5 s of sim time, however slow the sim runs
+    # under load) stops the robot, and it stays where it stopped.
+    assert ros_node.spin_until(lambda: odoms[-1].twist.twist.linear.x == 0.0, timeout=20.0)
     still = odoms[-1].pose.pose.position
     ros_node.spin_for(0.5)
     assert (odoms[-1].pose.pose.position.x, odoms[-1].pose.pose.position.y) == (still.x, still.y)
-    assert odoms[-1].twist.twist.linear.x == 0.0
 
 
 def test_collision_ends_the_episode_and_auto_start_resets_the_world(launch, ros_node):

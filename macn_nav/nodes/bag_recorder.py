@@ -16,6 +16,7 @@ from typing import List, Optional, Sequence
 
 from macn_nav.bags import (
     BagError, BagWriter, DEFAULT_TOPICS, normalize_type, QosOffer, topic_info_for, WriterOptions)
+from macn_nav.nodes.qos import DECISION_DEPTH
 from macn_nav.nodes.runner import flagging_signals, spin_until_stopped
 import rclpy
 from rclpy.duration import Duration
@@ -98,8 +99,10 @@ class RecordConfig:
     discovery_period_s: float = 0.2
     """How often the ROS graph is checked for new topics and publishers."""
 
-    queue_depth: int = 100
-    """Subscription history depth (keep_last), so bursts are not dropped."""
+    queue_depth: int = DECISION_DEPTH
+    """Subscription history depth (keep_last), so bursts are not dropped: as deep as the
+    policy's decision history (:data:`~macn_nav.nodes.qos.DECISION_DEPTH`), so a recorder
+    that falls behind for seconds still gets every decision."""
 
 
 class BagRecorder(Node):

@@ -33,7 +33,7 @@ from macn_nav.finetune.store import LearnerStore
 from macn_nav.finetune.tuner import FineTuner
 from macn_nav.nodes.messages import parse_payload, scan_message_to_input
 from macn_nav.nodes.parameters import ranged_descriptor
-from macn_nav.nodes.qos import latched_qos
+from macn_nav.nodes.qos import DECISION_DEPTH, latched_qos
 from macn_nav.nodes.runner import main_for
 from macn_nav.scan import ACCEPT_EVERY_SCAN, ScanError
 from macn_nav.weights import default_checkpoint
@@ -84,7 +84,7 @@ class LearnerNode(Node):
         scan_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                               reliability=ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(LaserScan, 'scan', self.on_scan, scan_qos)
-        self.create_subscription(String, DECISION_TOPIC, self.on_decision, 100)
+        self.create_subscription(String, DECISION_TOPIC, self.on_decision, DECISION_DEPTH)
         self.create_subscription(String, EPISODE_TOPIC, self.on_episode, latched_qos())
         self.create_timer(0.1, self.close_ended_episode)
         self.end_seen = None

@@ -27,7 +27,7 @@ from macn_nav.nodes.messages import scan_message_to_input, twist_for_action
 from macn_nav.nodes.parameters import reject_non_finite
 from macn_nav.nodes.policy_parameters import checked_action_set, PolicySettings
 from macn_nav.nodes.policy_parameters import RUNTIME_PARAMETERS
-from macn_nav.nodes.qos import command_qos, latched_qos
+from macn_nav.nodes.qos import command_qos, DECISION_DEPTH, latched_qos
 from macn_nav.scan import ScanError
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -59,7 +59,7 @@ class PolicyLoop:
             spares=[warm_up(copy.deepcopy(weights.policy)) for _ in range(SPARES)])
         self.commands = node.create_publisher(command_type(settings.stamped), 'cmd_vel',
                                               command_qos())
-        self.decisions = node.create_publisher(String, DECISION_TOPIC, 10)
+        self.decisions = node.create_publisher(String, DECISION_TOPIC, DECISION_DEPTH)
         self.subscriptions = [
             node.create_subscription(LaserScan, 'scan', self.on_scan, qos_profile_sensor_data),
             node.create_subscription(String, EPISODE_TOPIC, self.on_episode, latched_qos()),

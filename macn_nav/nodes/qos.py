@@ -15,3 +15,10 @@ def command_qos() -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+DECISION_DEPTH = 1000
+"""History of ``macn/decision`` on both ends (reliable, volatile). A reliable keep-last writer
+overwrites samples a reader has not acknowledged once its history is full: with depth 10, a
+recorder starved of CPU for 0.2 s at 5x real time (50 decisions/s) lost decisions, and every
+gap ends what can be learned or replayed of the episode. 1000 is 20 s of them (~0.3 MB)."""
