@@ -36,7 +36,7 @@ import gymnasium as gym
 from macn_nav.atomic import write_atomically
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
-from macn_nav.training.starts import StartCurriculum
+from macn_nav.training.starts import START_SHARES, StartCurriculum
 from macn_nav.training.summary import episodes_to, mean_std
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
@@ -78,8 +78,8 @@ class Logged(gym.Wrapper):
     """
     Scales the reward for learning; logs each episode's outcome and unscaled reward.
 
-    Curriculum starts (route points, reversed starts) are drawn by ``starts`` as ``macn_train``
-    draws them (:class:`~macn_nav.training.starts.StartCurriculum`).
+    Curriculum starts (route points, reversed and free starts) are drawn by ``starts`` as
+    ``macn_train`` draws them (:class:`~macn_nav.training.starts.StartCurriculum`).
     """
 
     def __init__(self, env, log: EpisodeLog, reward_scale: float, starts: StartCurriculum,
@@ -149,8 +149,7 @@ def finished_cell(directory: Path, args):
         return None
     cell = json.loads(path.read_text())
     # Cells written before reversed and free starts existed had none.
-    recorded = {'reverse_start_fraction': 0.0, 'free_start_fraction': 0.0,
-                **cell.get('settings', {})}
+    recorded = {**dict.fromkeys(START_SHARES, 0.0), **cell.get('settings', {})}
     if recorded != cell_settings(args):
         raise SystemExit(f'{path} was written with other settings ({cell.get("settings")}); '
                          'choose another --out')
@@ -161,9 +160,7 @@ def finished_cell(directory: Path, args):
 def cell_settings(args) -> dict:
     """Return what a cell's result depends on besides peer and seed (compared on resume)."""
     return {'steps': args.steps, 'num_envs': args.num_envs, 'fixed_start': args.fixed_start,
-            'route_start_fraction': args.route_start_fraction,
-            'reverse_start_fraction': args.reverse_start_fraction,
-            'free_start_fraction': args.free_start_fraction,
+            **{name: getattr(args, name) for name in START_SHARES},
             'collision_reward': args.collision_reward, 'reward_scale': args.reward_scale,
             'eval_episodes': args.eval_episodes}
 
@@ -184,8 +181,7 @@ def run_peer(name, world, seed, args) -> dict:
     if done is not None:
         return done
 
-    starts = StartCurriculum(get_world(world), args.route_start_fraction,
-                             args.reverse_start_fraction, args.free_start_fraction)
+    starts = StartCurriculum.from_settings(get_world(world), args)
     log = EpisodeLog(all_route_starts=starts.every_episode)
 
     def make_env(index):
@@ -251,16 +247,9 @@ def table(cells, args) -> str:
     return '\n'.join(lines) + '\n'
 
 
-ENV_SETTINGS = ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction',
-                'collision_reward', 'random_start')
-"""The training-env settings every peer shares with ``macn_train`` (the reward scale too)."""
-
-
 def env_settings(args) -> dict:
     """Return the env settings of this comparison as :class:`TrainSettings` keys."""
-    return {'route_start_fraction': args.route_start_fraction,
-            'reverse_start_fraction': args.reverse_start_fraction,
-            'free_start_fraction': args.free_start_fraction,
+    return {**{name: getattr(args, name) for name in START_SHARES},
             'collision_reward': args.collision_reward, 'random_start': not args.fixed_start,
             'a2c': {**args.preset.a2c.to_dict(), 'reward_scale': args.reward_scale}}
 
@@ -269,7 +258,7 @@ def resolve_env_settings(args) -> None:
     """Fill the env flags that were not given from the world's ``macn_train`` preset."""
     preset = default_preset(args.world)
     args.preset = load_preset(preset) if preset is not None else TrainSettings(world=args.world)
-    for name in ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction'):
+    for name in START_SHARES:
         if getattr(args, name) is None:
             setattr(args, name, getattr(args.preset, name))
     if args.collision_reward is None:

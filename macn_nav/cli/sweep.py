@@ -52,7 +52,7 @@ def check_recipes(grid: SweepGrid) -> None:
     for world in grid.worlds:
         preset = default_preset(world)
         settings = load_preset(preset) if preset is not None else TrainSettings()
-        with_overrides(replace(settings, world=world), grid.set_arguments()[1::2])
+        with_overrides(replace(settings, world=world), grid.assignments())
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -88,8 +88,9 @@ def start_ray(address: Optional[str], num_cpus: Optional[int]):
     except ImportError:
         raise SweepError('macn_sweep needs Ray: pip install -r requirements-sweep.txt '
                          '(or run the trials in this process with --sequential)') from None
-    options = {'log_to_driver': False, 'include_dashboard': False} if address is None else {
-        'log_to_driver': False}
+    options = {'log_to_driver': False}
+    if address is None:
+        options['include_dashboard'] = False
     if local:
         options['_node_ip_address'] = LOOPBACK
     try:

@@ -107,11 +107,15 @@ class SweepGrid:
         return [Trial(world, learner, seed) for world in self.worlds for learner in learners
                 for seed in self.seeds]
 
+    def assignments(self) -> List[str]:
+        """Return the overrides as ``KEY=VALUE`` texts, as ``macn_train --set`` takes them."""
+        # JSON is YAML, which is how macn_train reads a --set value.
+        return [f'{key}={json.dumps(value)}' for key, value in self.overrides.items()]
+
     def set_arguments(self) -> List[str]:
         """Return the overrides as ``macn_train`` arguments (``--set KEY=VALUE`` each)."""
-        # JSON is YAML, which is how macn_train reads a --set value.
-        return [argument for key, value in self.overrides.items()
-                for argument in ('--set', f'{key}={json.dumps(value)}')]
+        return [argument for assignment in self.assignments()
+                for argument in ('--set', assignment)]
 
     def to_dict(self) -> dict:
         """Plain-JSON form (kept with each trial, compared on resume)."""

@@ -15,7 +15,7 @@ class TrainingEnv:
     the simulator gives a list of per-env dicts with ``final_observation``. The outcome of each
     ended episode ('goal', 'collision', 'timeout') is queued in env order, the order in which
     the trainer reports the episodes, with whether it began at a curriculum start (a route
-    point or a reversed start, drawn by ``starts``) and whether the teacher drove it; a
+    point, a reversed or a free start, drawn by ``starts``) and whether the teacher drove it; a
     ``demonstration_fraction`` share is marked ``demonstrating`` (both drawn from ``seed``).
     """
 

@@ -112,14 +112,12 @@ class TrainingRun:
                                     world_options=world_options(settings),
                                     collision_reward=settings.collision_reward)
         try:
-            self.starts = StartCurriculum(simulator.batch.world, settings.route_start_fraction,
-                                          settings.reverse_start_fraction,
-                                          settings.free_start_fraction)
+            starts = StartCurriculum.from_settings(simulator.batch.world, settings)
         except TrainError:
             simulator.close()
             raise
         directory.mkdir(parents=True, exist_ok=True)
-        self.env = TrainingEnv(simulator, self.starts,
+        self.env = TrainingEnv(simulator, starts,
                                settings.demonstration_fraction if self.imitating else 0.0)
         # A resumed session reseeds the envs past the episodes already played, so it does not
         # replay the first session's starts.
@@ -213,14 +211,14 @@ class TrainingRun:
 
     def _counted(self, curriculum_start: bool, demonstrated: bool) -> bool:
         """Whether an episode counts in the rolling figures (see :meth:`rolling`)."""
-        return not demonstrated and (not curriculum_start or self.starts.every_episode)
+        return not demonstrated and (not curriculum_start or self.env.starts.every_episode)
 
     def rolling(self):
         """
         ``(success rate, mean reward)`` over the last ``rolling_window`` episodes.
 
-        Curriculum episodes (route starts, some next to the goal, and reversed starts; the
-        ``route_start`` column of ``episodes.csv``) are left out unless every episode is one,
+        Curriculum episodes (route starts, some next to the goal, reversed and free starts;
+        the ``route_start`` column of ``episodes.csv``) are left out unless every episode is one,
         and so are the teacher's demonstrations, so the figures measure the policy on the task
         from the world's own starts.
         """

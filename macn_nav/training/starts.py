@@ -41,6 +41,10 @@ class RouteStarts:
         return float(x), float(y), heading + rng.uniform(-1.0, 1.0) * self.heading_jitter
 
 
+START_SHARES = ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction')
+"""The settings (:class:`~macn_nav.training.settings.TrainSettings` fields, ``bench/peers.py``
+flags) that give each kind of curriculum start its share of the episodes, in draw order."""
+
 FREE_CLEARANCE = 0.35
 """Least distance in metres from a free start to any obstacle: twice the collision range
 (:attr:`macn_nav.robot.ScarabConfig.collision_range`, 0.18 m) less a centimetre."""
@@ -92,7 +96,7 @@ class FreeStarts:
 
 class StartCurriculum:
     """
-    Which start each episode gets: a route point, a reversed start, or the world's own.
+    Which start each episode gets: a route point, a reversed or free start, or the world's own.
 
     One uniform draw per episode from the caller's generator decides: below ``route_fraction``
     a :class:`RouteStarts` point, then (the next ``reverse_fraction``) a start drawn from the
@@ -121,6 +125,11 @@ class StartCurriculum:
         self.route_fraction, self.reverse_fraction = route_fraction, reverse_fraction
         self.free_fraction = free_fraction
         self.total = route_fraction + reverse_fraction + free_fraction
+
+    @classmethod
+    def from_settings(cls, world, settings) -> 'StartCurriculum':
+        """Build the curriculum of ``settings``' :data:`START_SHARES` (any object with them)."""
+        return cls(world, *(getattr(settings, name) for name in START_SHARES))
 
     @property
     def every_episode(self) -> bool:
