@@ -35,6 +35,7 @@ from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
 from macn_nav.atomic import write_atomically
 from macn_nav.training.curves import plot_learning_curves
+from macn_nav.training.evaluation import summarise
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
 from macn_nav.training.starts import START_SHARES, StartCurriculum
 from macn_nav.training.summary import episodes_to, mean_std
@@ -118,23 +119,43 @@ def build_peer(name, venv, seed):
     return RecurrentPPO('MlpLstmPolicy', venv, seed=seed, device='cpu')
 
 
-def score_peer(model, world, episodes, seed, deterministic) -> float:
-    """Success rate from the fixed start; a recurrent peer carries its state per episode."""
+def score_peer(model, world, episodes, seed, deterministic) -> dict:
+    """
+    ``macn_eval``'s summary from the fixed start; a recurrent peer carries its state.
+
+    On circuit2 the summary splits the success rate by the bookshelf (``success_rate_blocked``,
+    ``success_rate_open``), as ``macn_eval``'s does.
+    """
     env = ScarabNavEnv(world)
-    goals = 0
+    results = []
     for episode in range(episodes):
         observation, _ = env.reset(seed=seed + episode)
-        state, start = None, np.ones((1,), dtype=bool)
+        state, start, total = None, np.ones((1,), dtype=bool), 0.0
         while True:
             action, state = model.predict(observation, state=state, episode_start=start,
                                           deterministic=deterministic)
             start = np.zeros((1,), dtype=bool)
-            observation, _, terminated, truncated, info = env.step(int(action))
+            observation, reward, terminated, truncated, info = env.step(int(action))
+            total += reward
             if terminated or truncated:
-                goals += info['outcome'] == 'goal'
+                results.append({'episode': episode, 'outcome': info['outcome'],
+                                'reward': total, 'steps': info['steps'],
+                                'blocker': info['blocker']})
                 break
     env.close()
-    return goals / episodes
+    return summarise(results, world, deterministic, seed)
+
+
+def eval_figures(model, world, episodes, seed) -> dict:
+    """Return the cell's evaluation: ``eval_success_<mode>`` and, on circuit2, ``_<route>``."""
+    figures = {}
+    for mode, deterministic in (('sampled', False), ('greedy', True)):
+        scored = score_peer(model, world, episodes, seed, deterministic)
+        figures[f'eval_success_{mode}'] = scored['success_rate']
+        for route in ('blocked', 'open'):
+            if f'success_rate_{route}' in scored:
+                figures[f'eval_success_{mode}_{route}'] = scored[f'success_rate_{route}']
+    return figures
 
 
 def finished_cell(directory: Path, args):
@@ -200,8 +221,7 @@ def run_peer(name, world, seed, args) -> dict:
             'episodes': len(log.rows), 'steps_per_s': log.env_steps / wall,
             'episodes_to_90': episodes_to(log.rows),
             'final_rolling_success': float(log.rows[-1]['rolling_success']) if log.rows else 0.0,
-            'eval_success_sampled': score_peer(model, world, args.eval_episodes, seed, False),
-            'eval_success_greedy': score_peer(model, world, args.eval_episodes, seed, True),
+            **eval_figures(model, world, args.eval_episodes, seed),
             'csv': str(directory / 'episodes.csv')}
     venv.close()
     return keep_cell(directory, cell, args)

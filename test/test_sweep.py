@@ -83,7 +83,8 @@ def test_a_bad_override_or_grid_file_fails_before_any_trial(tmp_path, capsys):
     assert not (tmp_path / 'out').exists()
 
 
-@pytest.mark.parametrize('name, trials', [('sweep_table1.yaml', 60), ('sweep_peers.yaml', 27)])
+@pytest.mark.parametrize('name, trials', [('sweep_table1.yaml', 60), ('sweep_peers.yaml', 27),
+                                          ('sweep_circuit2_peers.yaml', 6)])
 def test_the_shipped_grids_are_runnable(name, trials):
     grid = load_grid(Path(__file__).parents[1] / 'params' / name)
     sweep.check_recipes(grid)
@@ -327,14 +328,16 @@ def test_a_sweep_on_a_two_node_loopback_cluster_uses_both_nodes(tmp_path, tag, m
 def test_a_peer_trial_runs_bench_peers_on_the_grid_env_settings(tmp_path, capsys):
     pytest.importorskip('stable_baselines3', reason='the peers are optional '
                         '(requirements-peers.txt)')
-    grid = {'worlds': ['circuit'], 'peers': ['ppo'], 'seeds': [0], 'steps': 256,
-            'num_envs': 2, 'set': {'collision_reward': -50}, 'eval_episodes': 1}
+    grid = {'worlds': ['circuit2'], 'peers': ['ppo'], 'seeds': [0], 'steps': 256,
+            'num_envs': 2, 'set': {'collision_reward': -50}, 'eval_episodes': 4}
     out = tmp_path / 'out'
     assert sweep.main([str(_grid_file(tmp_path, grid)), '--out', str(out), '--sequential']) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])['results'][0]
     assert result['status'] == 'ok' and result['episodes'] > 0
-    directory = Trial('circuit', 'peer_ppo', 0).directory(out)
-    cell = json.loads((directory / 'peers' / 'circuit' / 'ppo' / 'seed_0' / 'cell.json')
+    # circuit2's evaluation with the bookshelf and without, as a macn_train trial's
+    assert {'eval_sampled_blocked', 'eval_greedy_open'} <= set(result)
+    directory = Trial('circuit2', 'peer_ppo', 0).directory(out)
+    cell = json.loads((directory / 'peers' / 'circuit2' / 'ppo' / 'seed_0' / 'cell.json')
                       .read_text())
     assert cell['settings']['collision_reward'] == -50  # the env setting reached the peer
     assert len(_rows(directory / 'episodes.csv')) == result['episodes']

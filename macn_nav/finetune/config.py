@@ -73,9 +73,11 @@ class LearnerConfig:
         # overrides of undeclared names, so a rename would drop old settings unnoticed. No
         # imitation weight: the robot's rollouts have no expert labels for it to act on; no
         # truncation bootstrap: a robot episode ends by goal, collision or abort, never a cap;
-        # no minibatches: they split environments, and a robot is one.
+        # no minibatches: they split environments, and a robot is one; no exploration
+        # persistence: the policy node chooses the robot's actions, not the learner.
         metadata={'prefix': '', 'ranges': A2C_RANGES,
-                  'fixed': ('imitation_weight', 'bootstrap_truncation', 'minibatches')})
+                  'fixed': ('imitation_weight', 'bootstrap_truncation', 'minibatches',
+                            'exploration_persistence')})
     """
     The update's hyper-parameters (``T`` = 30-step returns, gamma, alpha, beta, lambdas).
 

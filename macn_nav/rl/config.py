@@ -148,6 +148,14 @@ class A2CConfig:
     stops; unused with one step per rollout.
     """
 
+    exploration_persistence: float = 1.0
+    """
+    Mean number of steps a rollout's sampling noise is held (not in the paper: 1, a fresh sample
+    each step): above 1, actions are drawn by :class:`macn_nav.rl.exploration.PersistentSampler`
+    (Gumbel-max with the noise kept ``exploration_persistence`` steps on average), so a near-
+    uniform policy explores with sustained turns instead of dithering. Must be >= 1.
+    """
+
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (not given in the paper; the usual A2C value)."""
 
@@ -173,6 +181,9 @@ class A2CConfig:
                               f'got {value!r}')
         if self.trace_decay > 1.0:
             raise RLError(f'A2CConfig.trace_decay must be in [0, 1], got {self.trace_decay!r}')
+        if self.exploration_persistence < 1.0:
+            raise RLError(f'A2CConfig.exploration_persistence must be >= 1 step, got '
+                          f'{self.exploration_persistence!r}')
         if not 0.0 < self.discount <= 1.0:
             raise RLError(f'A2CConfig.discount must be in (0, 1], got {self.discount!r}')
         if self.learning_rate == 0.0 or self.max_grad_norm == 0.0 or self.clip_range == 0.0:

@@ -29,6 +29,7 @@ from typing import Callable, List, Optional
 
 from macn_nav.model.policy import MACNPolicy
 from macn_nav.rl.config import A2CConfig, RLError
+from macn_nav.rl.exploration import PersistentSampler
 from macn_nav.rl.rollout import RolloutStorage
 from macn_nav.rl.update import a2c_update, make_optimizer, UpdateStats
 import numpy as np
@@ -87,6 +88,9 @@ class Trainer:
         self.envs = int(env.num_envs)
         self.optimizer = optimizer if optimizer is not None else make_optimizer(policy, config)
         self.generator = torch.Generator().manual_seed(seed)
+        self.sampler = (PersistentSampler(self.envs, policy.action_count,
+                                          config.exploration_persistence, seed)
+                        if config.exploration_persistence > 1.0 else None)
         self.storage = RolloutStorage(config.rollout_steps, self.envs, policy.config.beams)
         reset = env.reset(seed=seed)
         self.observations = reset[0] if isinstance(reset, tuple) else reset
@@ -105,6 +109,8 @@ class Trainer:
             decision = self.policy.act(self.observations, self.state, self.episode_start,
                                        generator=self.generator)
             actions, labels = decision.actions, None
+            if self.sampler is not None:
+                actions = self.sampler.choose(decision.probabilities, self.episode_start)
             if self.expert is not None:
                 labels = np.asarray(self.expert(self.observations)).reshape(self.envs)
                 if self.demonstrating is not None:

@@ -3,9 +3,10 @@ A sweep's results as tables and curves: one row per (world, learner), mean ± st
 
 Written to the sweep's ``--out``: ``sweep.md`` (episodes and env steps to a 90 % rolling
 success, the lowest rolling success after it, the final one, evaluation success sampled and
-greedy, wall time per trial; failed trials listed with their errors), ``curves_<world>.png``
-(rolling success against episodes and env steps, bands across seeds) and ``sweep.json`` (every
-trial's result), whose content is also the sweep's last stdout line.
+greedy, on circuit2 also with the bookshelf blocking, wall time per trial; failed trials listed
+with their errors), ``curves_<world>.png`` (rolling success against episodes and env steps,
+bands across seeds) and ``sweep.json`` (every trial's result), whose content is also the
+sweep's last stdout line.
 """
 
 import json
@@ -19,7 +20,7 @@ from macn_nav.training.summary import mean_std
 
 HEADER = ('| world | learner | seeds | episodes to 90 % (runs reaching it) | env steps to 90 % | '
           'lowest rolling after 90 % | final rolling | eval sampled | eval greedy | '
-          'wall s per trial |')
+          'eval blocked sampled | eval blocked greedy | wall s per trial |')
 
 
 def _row(world: str, learner: str, group: List[dict]) -> str:
@@ -32,6 +33,7 @@ def _row(world: str, learner: str, group: List[dict]) -> str:
         f'{cell("episodes_to_90", among=reached)} ({len(reached)}/{len(group)})',
         cell('steps_to_90', among=reached), cell('lowest_after_90', 2, reached),
         cell('final_rolling_success', 2), cell('eval_sampled', 2), cell('eval_greedy', 2),
+        cell('eval_sampled_blocked', 2), cell('eval_greedy_blocked', 2),
         cell('wall_s')]) + ' |'
 
 
@@ -39,7 +41,8 @@ def tables(results: List[dict]) -> str:
     """Markdown: the figures per (world, learner) of the trials that finished, then failures."""
     done = [result for result in results if result['status'] == 'ok']
     lines = ['Mean ± std across seeds; a run that never reached 90 % is left out of the '
-             '"to 90 %" columns.', '', HEADER, '|---|---|---:|---:|---:|---:|---:|---:|---:|---:|']
+             '"to 90 %" columns.', '', HEADER,
+             '|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     cells = dict.fromkeys((result['spec']['world'], result['spec']['learner'])
                           for result in done)
     for world, learner in cells:

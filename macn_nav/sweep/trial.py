@@ -99,9 +99,11 @@ def _train_peer(trial: Trial, grid: SweepGrid, directory: Path) -> dict:
         raise TrialError(f'bench/peers.py exited {done.returncode}: {said[-1]}')
     cell = json.loads(done.stdout.strip().splitlines()[-1])['cells'][0]
     shutil.copyfile(cell['csv'], directory / 'episodes.csv')
+    # bench/peers.py names its evaluation eval_success_<mode>[_<route>], macn_eval's eval_<...>
+    evaluation = {key.replace('eval_success_', 'eval_', 1): value for key, value in cell.items()
+                  if key.startswith('eval_success_')}
     return {'directory': str(directory), **curve_figures(read_rows(directory / 'episodes.csv')),
-            'eval_sampled': cell['eval_success_sampled'],
-            'eval_greedy': cell['eval_success_greedy']}
+            **evaluation}
 
 
 def run_trial(trial: Trial, grid: SweepGrid, out: Path, node: str = '') -> dict:
