@@ -46,7 +46,7 @@ import torch
 
 PEERS = ('a2c', 'ppo', 'recurrent_ppo')
 FIELDS = ('episode', 'env_steps', 'route_start', 'outcome', 'reward', 'length', 'rolling_success',
-          'rolling_reward')
+          'rolling_reward', 'blocker')
 
 
 class EpisodeLog:
@@ -56,14 +56,15 @@ class EpisodeLog:
         self.rows, self.window, self.env_steps = [], window, 0
         self.counted, self.all_route_starts = [], all_route_starts
 
-    def add(self, outcome: str, reward: float, length: int, route_start: bool = False):
+    def add(self, outcome: str, reward: float, length: int, route_start: bool = False,
+            blocker: bool = False):
         """Log one episode; route starts count in the rolling figures only if all are."""
         if self.all_route_starts or not route_start:
             self.counted = (self.counted + [(outcome == 'goal', reward)])[-self.window:]
         self.rows.append({
             'episode': len(self.rows) + 1, 'env_steps': self.env_steps,
             'route_start': int(route_start), 'outcome': outcome, 'reward': reward,
-            'length': length,
+            'length': length, 'blocker': int(blocker),
             'rolling_success': np.mean([goal for goal, _ in self.counted] or [0.0]),
             'rolling_reward': np.mean([total for _, total in self.counted] or [0.0])})
 
@@ -103,7 +104,8 @@ class Logged(gym.Wrapper):
         self.total += reward
         self.log.env_steps += 1
         if terminated or truncated:
-            self.log.add(info['outcome'], self.total, info['steps'], self.route_start)
+            self.log.add(info['outcome'], self.total, info['steps'], self.route_start,
+                         info['blocker'])
         return observation, reward * self.reward_scale, terminated, truncated, info
 
 

@@ -11,8 +11,12 @@ from pathlib import Path
 import numpy as np
 
 CSV_FIELDS = ('episode', 'env_steps', 'env', 'route_start', 'demonstrated', 'outcome', 'reward',
-              'length', 'rolling_success', 'rolling_reward', 'wall_time')
-"""Columns of ``episodes.csv``; ``wall_time`` is the only one that depends on the machine."""
+              'length', 'rolling_success', 'rolling_reward', 'wall_time', 'blocker')
+"""
+Columns of ``episodes.csv``; ``wall_time`` is the only one that depends on the machine.
+``blocker``: 1 where circuit2's bookshelf blocked the short route (last: a file written before
+it existed, rewritten on resume, leaves it empty in its old rows).
+"""
 
 
 def read_rows(path) -> list:

@@ -1,10 +1,29 @@
 """The simulator as the A2C trainer steps it: episode outcomes queued, curriculum starts drawn."""
 
-from typing import List, Optional
+from typing import List, NamedTuple, Optional
 
 from macn_nav.training.starts import StartCurriculum
 import numpy as np
 from sim_bridge.env import VectorScarabEnv
+
+
+class EndedEpisode(NamedTuple):
+    """One episode the simulator ended, as the training log records it."""
+
+    env: int
+    """Index of the env that played it."""
+
+    outcome: str
+    """'goal', 'collision' or 'timeout'."""
+
+    curriculum_start: bool
+    """It began at a curriculum start (a route point, a reversed or a free start)."""
+
+    demonstrated: bool
+    """The teacher drove it."""
+
+    blocker: bool
+    """circuit2's bookshelf blocked the short route."""
 
 
 class TrainingEnv:
@@ -14,8 +33,8 @@ class TrainingEnv:
     The trainer wants ``info['final_obs']`` (rows per env, masked by ``info['_final_obs']``);
     the simulator gives a list of per-env dicts with ``final_observation``. The outcome of each
     ended episode ('goal', 'collision', 'timeout') is queued in env order, the order in which
-    the trainer reports the episodes, with whether it began at a curriculum start (a route
-    point, a reversed or a free start, drawn by ``starts``) and whether the teacher drove it; a
+    the trainer reports the episodes, as an :class:`EndedEpisode` (curriculum starts drawn by
+    ``starts``); a
     ``demonstration_fraction`` share is marked ``demonstrating`` (both drawn from ``seed``).
     """
 
@@ -25,7 +44,7 @@ class TrainingEnv:
                  demonstration_fraction: float = 0.0):
         self.env = env
         self.num_envs = env.num_envs
-        self.outcomes: List[tuple] = []
+        self.outcomes: List[EndedEpisode] = []
         self.starts = starts
         self.demonstration_fraction = demonstration_fraction
         self.rng = np.random.default_rng(0)
@@ -54,8 +73,9 @@ class TrainingEnv:
         finals = [info.get('final_observation') for info in infos]
         for index, info in enumerate(infos):
             if info['outcome'] is not None:
-                self.outcomes.append((index, info['outcome'], bool(self.curriculum_started[index]),
-                                      bool(self.demonstrating[index])))
+                self.outcomes.append(EndedEpisode(
+                    index, info['outcome'], bool(self.curriculum_started[index]),
+                    bool(self.demonstrating[index]), bool(info['blocker'])))
                 self._begin_episode(observations, index)
         return observations, rewards, terminated, truncated, {
             'final_obs': finals, '_final_obs': np.array([row is not None for row in finals])}

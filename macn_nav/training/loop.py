@@ -246,21 +246,23 @@ class TrainingRun:
         self.progress.updates += 1
         rows = []
         for episode in result.episodes:
-            env, outcome, curriculum_start, demonstrated = self.env.outcomes.pop(0)
-            if env != episode.env:
-                raise TrainError(f'episode bookkeeping out of step: env {env} vs {episode.env}')
+            ended = self.env.outcomes.pop(0)
+            if ended.env != episode.env:
+                raise TrainError(f'episode bookkeeping out of step: env {ended.env} vs '
+                                 f'{episode.env}')
             self.progress.episodes += 1
-            if self._counted(curriculum_start, demonstrated):
-                self.recent = (self.recent + [(outcome == 'goal', episode.total_reward)])[
+            if self._counted(ended.curriculum_start, ended.demonstrated):
+                self.recent = (self.recent + [(ended.outcome == 'goal', episode.total_reward)])[
                     -self.settings.rolling_window:]
             success, reward = self.rolling()
             rows.append({'episode': self.progress.episodes, 'env_steps': self.progress.env_steps,
-                         'env': env, 'route_start': int(curriculum_start),
-                         'demonstrated': int(demonstrated), 'outcome': outcome,
+                         'env': ended.env, 'route_start': int(ended.curriculum_start),
+                         'demonstrated': int(ended.demonstrated), 'outcome': ended.outcome,
                          'reward': episode.total_reward,
                          'length': episode.length, 'rolling_success': round(success, 4),
                          'rolling_reward': round(reward, 3),
-                         'wall_time': round(self.progress.wall_time, 2)})
+                         'wall_time': round(self.progress.wall_time, 2),
+                         'blocker': int(ended.blocker)})
             self.writer.add_scalar('episode/reward', episode.total_reward, self.progress.episodes)
             self.writer.add_scalar('episode/length', episode.length, self.progress.episodes)
             self.writer.add_scalar('episode/rolling_success', success, self.progress.episodes)
