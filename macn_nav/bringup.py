@@ -23,8 +23,8 @@ from typing import Tuple
 from macn_nav.bags import DEFAULT_TOPICS
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent, PayloadError
 from macn_nav.goal import region_to_dict
+from macn_nav.params_files import read_yaml
 from macn_nav.tasks import world_options
-import yaml
 
 ROBOT_SECTION = 'macn_robot'
 """The key of the bring-up's own settings in a robot YAML (beside the nodes' sections)."""
@@ -176,13 +176,7 @@ class RobotConfig:
 
 def load_robot_config(path) -> RobotConfig:
     """Read a robot YAML; raises :class:`RobotConfigError` with the reason."""
-    try:
-        with open(path) as handle:
-            data = yaml.safe_load(handle)
-    except (OSError, UnicodeDecodeError) as error:
-        raise RobotConfigError(f'{path}: cannot read it: {error}') from None
-    except yaml.YAMLError as error:
-        raise RobotConfigError(f'{path}: not YAML: {error}'.replace('\n', ' ')) from None
+    data = read_yaml(path, RobotConfigError, 'robot YAML')
     section = data.get(ROBOT_SECTION) if isinstance(data, dict) else None
     settings = section.get('ros__parameters') if isinstance(section, dict) else None
     if not isinstance(settings, dict):

@@ -20,11 +20,19 @@ def params_dirs() -> List[Path]:
     return [path for path in candidates if path.is_dir()]
 
 
-def read_yaml(path, error: Type[Exception]):
-    """Parse the YAML file at ``path``; unreadable or not YAML raises ``error`` naming it."""
+def read_yaml(path, error: Type[Exception], what: str = ''):
+    """
+    Parse the YAML file at ``path``; unreadable, not text or not YAML raises ``error``.
+
+    The message is one line naming the file, after ``what`` (e.g. ``'map YAML'``) where given.
+    """
+    name = f'{what} {path}' if what else str(path)
     try:
         return yaml.safe_load(Path(path).read_text())
     except OSError as problem:
-        raise error(f'cannot read {path}: {problem.strerror}') from None
+        raise error(f'cannot read {name}: {problem.strerror}') from None
+    except UnicodeDecodeError:
+        raise error(f'cannot read {name}: not UTF-8 text') from None
     except yaml.YAMLError as problem:
-        raise error(f'{path} is not valid YAML: {problem}') from None
+        # one line: YAML's own message spans several (its context and a caret)
+        raise error(f'{name} is not valid YAML: {" ".join(str(problem).split())}') from None

@@ -13,12 +13,11 @@ metres, yaw counter-clockwise in radians. A route or path is read as a :class:`P
 
 from dataclasses import dataclass
 import math
-from pathlib import Path
 from typing import Dict, Optional, Tuple
 
 from macn_nav.goal import as_region, CircleRegion, GoalError, GoalRegion
+from macn_nav.params_files import read_yaml
 import numpy as np
-import yaml
 
 MAP_PREFIX = 'map:'
 """World names that start with this name a map_server YAML: ``map:<path to map yaml>``."""
@@ -179,10 +178,7 @@ TASKS = {
 
 def map_goal(path) -> GoalRegion:
     """Return a map world's goal: its map YAML's ``goal: [x, y, radius]`` key, read alone."""
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise GoalError(f'cannot read map YAML {path}: {error}') from error
+    data = read_yaml(path, GoalError, 'map YAML')
     if not isinstance(data, dict) or 'goal' not in data:
         raise GoalError(f"map YAML {path} has no 'goal: [x, y, radius]' key")
     return as_region(data['goal'])

@@ -28,10 +28,10 @@ import math
 from pathlib import Path
 from typing import List, Optional, Tuple
 
+from macn_nav.params_files import read_yaml
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 from sim_bridge.geometry import Box, SimError
-import yaml
 
 UNKNOWN = -1
 MODES = ('trinary', 'scale', 'raw')
@@ -84,10 +84,7 @@ def _numbers(name, value, count):
 def read_map_yaml(path) -> MapInfo:
     """Parse a map_server YAML file; anything missing or malformed raises :class:`SimError`."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise SimError(f'cannot read map YAML {path}: {error}') from error
+    data = read_yaml(path, SimError, 'map YAML')
     if not isinstance(data, dict):
         raise SimError(f'map YAML {path} must be a mapping')
     for key in ('image', 'resolution', 'origin'):

@@ -68,7 +68,7 @@ def test_a_map_world_goal_is_read_from_its_yaml_alone(tmp_path):
     ('image: a.pgm\n', "no 'goal"),
     ('goal: [1.0, 2.0]\n', 'three numbers'),
     ('goal: [1.0, 2.0, 0.0]\n', 'radius > 0'),
-    ('goal: [1.0, 2.0\n', 'cannot read map YAML'),
+    ('goal: [1.0, 2.0\n', 'is not valid YAML'),
 ])
 def test_a_map_world_without_a_usable_goal_is_refused(tmp_path, text, message):
     path = tmp_path / 'map.yaml'
@@ -127,3 +127,10 @@ def test_a_polyline_needs_two_points():
     for points in (((0.0, 0.0),), ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))):
         with pytest.raises(ValueError, match='at least two'):
             Polyline(points)
+
+
+def test_a_map_yaml_that_is_not_text_is_refused_in_one_line(tmp_path):
+    path = tmp_path / 'map.yaml'
+    path.write_bytes(b'\xff\xfe\x00goal')
+    with pytest.raises(GoalError, match=r'^cannot read map YAML .*map.yaml: not UTF-8 text$'):
+        world_goal(f'map:{path}')

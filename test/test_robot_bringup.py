@@ -82,12 +82,12 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
     ('macn_robot: {ros__parameters: {remap: {scan: 3}}}\n', 'must be a topic name'),
     ('macn_robot: {ros__parameters: {}}\ngoal_checker: {goal.x: 1.0}\n',
      'goal_checker has no ros__parameters'),
-    ('macn_robot: [\n', 'not YAML'),
+    ('macn_robot: [\n', 'is not valid YAML'),
 ])
 def test_a_yaml_it_cannot_use_is_one_line_and_exit_2(tmp_path, capsys, text, reason):
     path = tmp_path / 'robot.yaml'
     path.write_text(text)
-    with pytest.raises(RobotConfigError, match='robot.yaml: '):
+    with pytest.raises(RobotConfigError, match='robot.yaml'):
         load_robot_config(path)
     assert robot.main([str(path)]) == 2
     err = capsys.readouterr().err

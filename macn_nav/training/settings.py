@@ -12,10 +12,9 @@ from typing import Optional, Tuple
 import warnings
 
 from macn_nav.model.config import ModelConfig, ModelError, Variant
-from macn_nav.params_files import params_dirs
+from macn_nav.params_files import params_dirs, read_yaml
 from macn_nav.rl.config import A2CConfig, RLError
 from macn_nav.tasks import TASKS
-import yaml
 
 INITIALISATIONS = ('default', 'orthogonal')
 """Values of :attr:`TrainSettings.initialisation`."""
@@ -206,13 +205,9 @@ class TrainSettings:
 
 def load_preset(path) -> TrainSettings:
     """Read a YAML preset; any problem is a :class:`TrainError` naming the file."""
+    data = read_yaml(path, TrainError, 'config')
     try:
-        data = yaml.safe_load(Path(path).read_text())
         return TrainSettings.from_dict(data if data is not None else {})
-    except OSError as error:
-        raise TrainError(f'cannot read config {path}: {error.strerror}') from None
-    except yaml.YAMLError as error:
-        raise TrainError(f'config {path} is not valid YAML: {error}') from None
     except (TypeError, ModelError, RLError, TrainError) as error:
         raise TrainError(f'config {path}: {error}') from None
 
