@@ -6,7 +6,7 @@ simulator) for ``--steps`` environment steps per seed, on the env settings of th
 ``macn_train`` preset unless a flag says otherwise: its start distribution (random starts from
 the start region, ``--route-start-fraction`` of them on the route,
 ``--reverse-start-fraction`` turned round and ``--free-start-fraction`` anywhere free, or
-``--fixed-start``), its ``--collision-reward``
+``--fixed-start``), its ``--collision-reward``, ``--step-reward``
 and its ``--reward-scale``; curriculum episodes are left out of the rolling success as in
 ``macn_train``. Then each is scored from the world's fixed start
 (``--eval-episodes``, sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar``
@@ -171,8 +171,9 @@ def finished_cell(directory: Path, args):
     if not path.exists():
         return None
     cell = json.loads(path.read_text())
-    # Cells written before reversed and free starts existed had none.
-    recorded = {**dict.fromkeys(START_SHARES, 0.0), **cell.get('settings', {})}
+    # Cells written before reversed and free starts, or the step reward, existed had none / +1.
+    recorded = {**dict.fromkeys(START_SHARES, 0.0), 'step_reward': 1.0,
+                **cell.get('settings', {})}
     if recorded != cell_settings(args):
         raise SystemExit(f'{path} was written with other settings ({cell.get("settings")}); '
                          'choose another --out')
@@ -184,8 +185,8 @@ def cell_settings(args) -> dict:
     """Return what a cell's result depends on besides peer and seed (compared on resume)."""
     return {'steps': args.steps, 'num_envs': args.num_envs, 'fixed_start': args.fixed_start,
             **{name: getattr(args, name) for name in START_SHARES},
-            'collision_reward': args.collision_reward, 'reward_scale': args.reward_scale,
-            'eval_episodes': args.eval_episodes}
+            'collision_reward': args.collision_reward, 'step_reward': args.step_reward,
+            'reward_scale': args.reward_scale, 'eval_episodes': args.eval_episodes}
 
 
 def keep_cell(directory: Path, cell: dict, args) -> dict:
@@ -210,7 +211,8 @@ def run_peer(name, world, seed, args) -> dict:
     def make_env(index):
         return lambda: Logged(
             ScarabNavEnv(world, random_start=not args.fixed_start,
-                         collision_reward=args.collision_reward),
+                         collision_reward=args.collision_reward,
+                         step_reward=args.step_reward),
             log, args.reward_scale, starts, seed + 1000 * index)
     venv = DummyVecEnv([make_env(index) for index in range(args.num_envs)])
     venv.seed(seed)
@@ -256,8 +258,8 @@ def table(cells, args) -> str:
         f'{args.reverse_start_fraction:g} reversed, {args.free_start_fraction:g} free')
     lines = [f'{args.world}: {args.steps} env steps per run, {args.num_envs} envs, seeds '
              f'{args.seeds}, rewards x {args.reward_scale}, collision reward '
-             f'{args.collision_reward:g}, {starts}; evaluation: {args.eval_episodes} '
-             'episodes from the fixed start.', '',
+             f'{args.collision_reward:g}, step reward {args.step_reward:g}, {starts}; '
+             f'evaluation: {args.eval_episodes} episodes from the fixed start.', '',
              '| peer | final rolling success | eval success sampled | eval success greedy | '
              'episodes to 90 % (runs reaching it) | episodes in budget | env steps/s |',
              '|---|---|---|---|---|---|---|']
@@ -272,7 +274,8 @@ def table(cells, args) -> str:
 def env_settings(args) -> dict:
     """Return the env settings of this comparison as :class:`TrainSettings` keys."""
     return {**{name: getattr(args, name) for name in START_SHARES},
-            'collision_reward': args.collision_reward, 'random_start': not args.fixed_start,
+            'collision_reward': args.collision_reward, 'step_reward': args.step_reward,
+            'random_start': not args.fixed_start,
             'a2c': {**args.preset.a2c.to_dict(), 'reward_scale': args.reward_scale}}
 
 
@@ -285,6 +288,8 @@ def resolve_env_settings(args) -> None:
             setattr(args, name, getattr(args.preset, name))
     if args.collision_reward is None:
         args.collision_reward = args.preset.collision_reward
+    if args.step_reward is None:
+        args.step_reward = args.preset.step_reward
     if args.reward_scale is None:
         args.reward_scale = args.preset.a2c.reward_scale
     args.fixed_start = args.fixed_start or not args.preset.random_start
@@ -316,6 +321,8 @@ def main(argv=None) -> int:
                         help="train from the world's fixed start instead of its start region")
     parser.add_argument('--collision-reward', type=float,
                         help="reward of a collision step (default: the preset's)")
+    parser.add_argument('--step-reward', type=float,
+                        help="reward of every step alive (default: the preset's)")
     parser.add_argument('--eval-episodes', type=int, default=50)
     parser.add_argument('--out', type=Path, default=Path('runs/peers'))
     args = parser.parse_args(argv)

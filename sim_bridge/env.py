@@ -33,13 +33,15 @@ class ScarabNavEnv(gym.Env):
                  spec: ScanSpec = ScanSpec(), robot: ScarabConfig = ScarabConfig(),
                  randomization='nominal', random_start: bool = False,
                  max_steps: int = MAX_STEPS, render_mode: Optional[str] = None,
-                 world_options: Optional[dict] = None, collision_reward: float = 0.0):
+                 world_options: Optional[dict] = None, collision_reward: float = 0.0,
+                 step_reward: float = 1.0):
         """See :class:`~sim_bridge.episodes.EpisodeBatch` for the arguments."""
         if render_mode not in (None, 'rgb_array'):
             raise SimError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.batch = EpisodeBatch(world, 1, action_set, spec, robot, randomization,
                                   random_start, max_steps, world_options=world_options,
-                                  collision_reward=collision_reward)
+                                  collision_reward=collision_reward,
+                                  step_reward=step_reward)
         self.observation_space, self.action_space = _spaces(action_set, spec)
         self.render_mode = render_mode
         self.trajectory = []
@@ -98,11 +100,12 @@ class VectorScarabEnv:
                  spec: ScanSpec = ScanSpec(), robot: ScarabConfig = ScarabConfig(),
                  randomization='nominal', random_start: bool = False,
                  max_steps: int = MAX_STEPS, ray_threads: int = 1,
-                 world_options: Optional[dict] = None, collision_reward: float = 0.0):
+                 world_options: Optional[dict] = None, collision_reward: float = 0.0,
+                 step_reward: float = 1.0):
         """``ray_threads``: pybullet threads per ray batch (0: let Bullet decide)."""
         self.batch = EpisodeBatch(world, num_envs, action_set, spec, robot, randomization,
                                   random_start, max_steps, ray_threads, world_options,
-                                  collision_reward)
+                                  collision_reward, step_reward)
         self.num_envs = num_envs
         self.single_observation_space, self.single_action_space = _spaces(action_set, spec)
         self.observation_space = gym.spaces.Box(0.0, 1.0, shape=(num_envs, spec.beams),

@@ -2,8 +2,9 @@
 The navigation task on B robots at once: actions, rewards, episode ends, randomisation.
 
 Per step (paper §IV): each robot's action index becomes ``(forward_speed, angular_rate)`` from the
-:class:`~macn_nav.actions.ActionSet`, held for one control period. Reward ``r_t``: +1 for a step
-that ends without collision, plus the world's goal reward (500 or 1000) on the step that reaches
+:class:`~macn_nav.actions.ActionSet`, held for one control period. Reward ``r_t``:
+``step_reward`` (the paper's +1 for staying alive, the default) for a step that ends without
+a collision, plus the world's goal reward (500 or 1000) on the step that reaches
 the goal; a collision step earns ``collision_reward`` (default 0, the paper's text; its Table I
 has negative averages, so its environment most likely penalised crashes) and ends the episode.
 Episode ends, checked in this order: collision (body contact, or a true beam shorter than
@@ -41,11 +42,12 @@ class EpisodeBatch:
                  spec: ScanSpec = ScanSpec(), robot: ScarabConfig = ScarabConfig(),
                  randomization='nominal', random_start: bool = False,
                  max_steps: int = MAX_STEPS, ray_threads: int = 1, world_options=None,
-                 collision_reward: float = 0.0):
+                 collision_reward: float = 0.0, step_reward: float = 1.0):
         """
         ``world``: a name for :func:`~sim_bridge.worlds.get_world` or a WorldSpec.
 
-        ``collision_reward``: the reward of a step that ends in a collision (finite, <= 0).
+        ``collision_reward``: the reward of a step that ends in a collision (finite, <= 0);
+        ``step_reward``: of a step that ends without one (in [-1e3, 1e3]; paper: +1).
         """
         self.world: WorldSpec = world if isinstance(world, WorldSpec) else get_world(
             world, **(world_options or {}))
@@ -58,6 +60,10 @@ class EpisodeBatch:
             raise SimError(f'collision_reward must be a number in [-1e6, 0], got '
                            f'{collision_reward!r}')
         self.collision_reward = float(collision_reward)
+        if isinstance(step_reward, bool) or not isinstance(
+                step_reward, (int, float)) or not -1e3 <= step_reward <= 1e3:
+            raise SimError(f'step_reward must be a number in [-1e3, 1e3], got {step_reward!r}')
+        self.step_reward = float(step_reward)
         if random_start and self.world.start_region is None:
             raise SimError(f'world {self.world.name} has no start region for random starts')
         self.num_envs, self.action_set, self.spec, self.robot = num_envs, action_set, spec, robot
@@ -173,7 +179,7 @@ class EpisodeBatch:
         reached = ~collided & inside(self.poses[:, 0], self.poses[:, 1], self.world.goal)
         terminated = collided | reached
         truncated = ~terminated & (self.steps >= self.max_steps)
-        rewards = (np.where(collided, self.collision_reward, 1.0)
+        rewards = (np.where(collided, self.collision_reward, self.step_reward)
                    + np.where(reached, self.world.goal_reward, 0.0))
         self.running &= ~(terminated | truncated)
         infos: List[dict] = []

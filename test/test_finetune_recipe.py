@@ -30,10 +30,15 @@ def test_the_shipped_weights_were_trained_with_the_learners_recipe():
 def test_a_differing_setting_is_named_and_weights_without_settings_give_none():
     _, meta = load_checkpoint(default_checkpoint('circuit'))
     config = LearnerConfig(a2c=replace(LearnerConfig().a2c, normalize_advantages=False),
-                           collision_reward=0.0)
+                           collision_reward=0.0, step_reward=0.0)
+    # the shipped weights' provenance predates step_reward (trained with +1): not compared
     assert recipe_differences(config, meta.provenance) == [
         'normalize_advantages: learner False, weights trained with True',
         'collision_reward: learner 0.0, weights trained with -100.0']
+    trained = {**meta.provenance, 'settings': {**meta.provenance['settings'],
+                                                'step_reward': 1.0}}
+    assert recipe_differences(config, trained)[-1] == (
+        'step_reward: learner 0.0, weights trained with 1.0')
     assert recipe_differences(config, {'version': 'hand-made'}) == []
 
 

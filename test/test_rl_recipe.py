@@ -155,6 +155,21 @@ def test_a_collision_step_earns_the_collision_reward():
     env.close()
 
 
+@pytest.mark.parametrize('step_reward', [1.0, 0.0, -0.5])
+def test_every_step_alive_earns_the_step_reward(step_reward):
+    env = ScarabNavEnv('circuit', collision_reward=-100.0, step_reward=step_reward)
+    env.reset(seed=0)
+    rewards = []
+    while True:
+        _, reward, terminated, truncated, info = env.step(2)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    assert len(rewards) > 2 and rewards[:-1] == [step_reward] * (len(rewards) - 1)
+    assert rewards[-1] == -100.0
+    env.close()
+
+
 def test_the_recipe_settings_refuse_what_they_cannot_use():
     with pytest.raises(RLError, match='normalize_advantages must be true or false'):
         A2CConfig(normalize_advantages=1)
@@ -165,6 +180,11 @@ def test_the_recipe_settings_refuse_what_they_cannot_use():
             TrainSettings(collision_reward=bad)
     with pytest.raises(Exception, match='collision_reward'):
         ScarabNavEnv('circuit', collision_reward=float('-inf'))
+    for bad in (2e3, float('nan'), False, '1'):
+        with pytest.raises(TrainError, match='step_reward'):
+            TrainSettings(step_reward=bad)
+        with pytest.raises(Exception, match='step_reward'):
+            ScarabNavEnv('circuit', step_reward=bad)
 
 
 def test_centred_pseudo_rewards_keep_their_differences_and_lose_their_mean():

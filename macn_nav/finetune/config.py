@@ -117,8 +117,9 @@ RECIPE = ('rollout_steps', 'discount', 'reward_scale', 'normalize_advantages',
           'state_prediction_bound', 'reward_prediction_bound', 'max_grad_norm')
 """
 The :class:`A2CConfig` fields that must be as the weights were trained (with
-``collision_reward``): they define the reward the critic and policy were fitted to and the
-update's scale. :func:`recipe_differences` compares them with a checkpoint's provenance.
+``collision_reward`` and ``step_reward``): they define the reward the critic and policy were
+fitted to and the update's scale. :func:`recipe_differences` compares them with a checkpoint's
+provenance.
 """
 
 
@@ -126,9 +127,9 @@ def recipe_differences(config: LearnerConfig, provenance: dict) -> List[str]:
     """
     Say where ``config`` differs from the training recipe in a checkpoint's ``provenance``.
 
-    One ``'name: learner X, weights trained with Y'`` per field of :data:`RECIPE` and
-    ``collision_reward``; empty when they match or the provenance names no training settings
-    (weights not from ``macn_train``).
+    One ``'name: learner X, weights trained with Y'`` per field of :data:`RECIPE`,
+    ``collision_reward`` and ``step_reward``; empty when they match or the provenance names no
+    training settings (weights not from ``macn_train``).
     """
     settings = provenance.get('settings')
     if not isinstance(settings, dict) or not isinstance(settings.get('a2c'), dict):
@@ -136,6 +137,7 @@ def recipe_differences(config: LearnerConfig, provenance: dict) -> List[str]:
     pairs = [(name, getattr(config.a2c, name), settings['a2c'].get(name)) for name in RECIPE]
     pairs.append(('collision_reward', config.collision_reward,
                   settings.get('collision_reward')))
+    pairs.append(('step_reward', config.step_reward, settings.get('step_reward')))
     return [f'{name}: learner {mine!r}, weights trained with {theirs!r}'
             for name, mine, theirs in pairs if theirs is not None and mine != theirs]
 

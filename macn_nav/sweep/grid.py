@@ -34,7 +34,8 @@ PEER_PREFIX = 'peer_'
 PEER_SETTINGS = {'route_start_fraction': '--route-start-fraction',
                  'reverse_start_fraction': '--reverse-start-fraction',
                  'free_start_fraction': '--free-start-fraction',
-                 'collision_reward': '--collision-reward', 'a2c.reward_scale': '--reward-scale'}
+                 'collision_reward': '--collision-reward', 'step_reward': '--step-reward',
+                 'a2c.reward_scale': '--reward-scale'}
 """The ``set`` keys that are env settings, and the ``bench/peers.py`` flag that takes each:
 peers get the same env as our learners; the other keys tune only our learner."""
 

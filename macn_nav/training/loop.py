@@ -110,7 +110,8 @@ class TrainingRun:
                                     random_start=settings.random_start,
                                     max_steps=settings.episode_steps,
                                     world_options=world_options(settings),
-                                    collision_reward=settings.collision_reward)
+                                    collision_reward=settings.collision_reward,
+                                    step_reward=settings.step_reward)
         try:
             starts = StartCurriculum.from_settings(simulator.batch.world, settings)
         except TrainError:

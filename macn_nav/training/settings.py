@@ -111,6 +111,12 @@ class TrainSettings:
     """Reward of the step that ends in a collision (the simulator's ``collision_reward``; 0:
     the paper's text, where a crash only ends the episode and so forfeits the +1 per step)."""
 
+    step_reward: float = 1.0
+    """Reward of every step that ends without a collision (the simulator's ``step_reward``;
+    1: the paper's +1 for staying alive; in [-1e3, 1e3]). With it, circling in place for ever
+    is worth ``1 / (1 - gamma)``, 100 at gamma 0.99, against ~144 for circuit2's 300-step detour
+    to its +1000 goal."""
+
     initialisation: str = 'default'
     """``default`` (torch's layer defaults) or ``orthogonal``: orthogonal weights, zero biases,
     the actor's output layer at gain 0.01 and the critic's at 1 (SB3 / PPO practice; not in the
@@ -165,6 +171,10 @@ class TrainSettings:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not -1e6 <= value <= 0.0:
             raise TrainError(f'collision_reward must be a number in [-1e6, 0], got {value!r}')
+        value = self.step_reward
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not -1e3 <= value <= 1e3:
+            raise TrainError(f'step_reward must be a number in [-1e3, 1e3], got {value!r}')
         for name in FRACTIONS:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or \
