@@ -5,7 +5,8 @@ Each ``LABEL=DIR[,DIR...]`` group is one row (its runs are the seeds): episodes 
 the first 90 % rolling success (100-episode window), the lowest rolling success after that,
 the final rolling success, and with ``--eval-episodes N`` the success of each run's
 ``last.safetensors`` from the world's fixed start, sampled and greedy (``macn_eval``'s
-evaluation, seed 0; on circuit2 also with the bookshelf blocking and open, in the JSON).
+evaluation, seed 0; on circuit2 also with the bookshelf blocking, and the goal share of the
+blocked training episodes among the last 1,000 where the run recorded it).
 Mean ± std across the runs. Written: the Markdown table on stdout, the learning curves (bands
 across seeds, against episodes and env steps) to ``--curves``, and as the last line one JSON
 object with every run.
@@ -23,17 +24,27 @@ from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.summary import mean_std, run_summary
 
 
-def row(label: str, runs: list) -> str:
+HEADER = ('| run | seeds | episodes to 90 % (runs reaching it) | env steps to 90 % | '
+          'lowest rolling after 90 % | final rolling | eval sampled | eval greedy |')
+BLOCKED_HEADER = (' blocked goals, last 1000 episodes | eval blocked sampled | '
+                  'eval blocked greedy |')
+"""circuit2's extra columns: with the bookshelf in training (where recorded) and evaluation."""
+
+
+def row(label: str, runs: list, blocked: bool = False) -> str:
     """One Markdown row: the group's figures, mean ± std across its runs."""
     reached = [run for run in runs if run['episodes_to_90'] is not None]
 
     def cell(key, digits=0, among=runs):
         return mean_std([run.get(key) for run in among], digits)
-    return '| ' + ' | '.join([
-        label, str(len(runs)), f'{cell("episodes_to_90", among=reached)} '
-        f'({len(reached)}/{len(runs)})', cell('steps_to_90', among=reached),
-        cell('lowest_after_90', 2, reached), cell('final_rolling_success', 2),
-        cell('eval_sampled', 2), cell('eval_greedy', 2)]) + ' |'
+    cells = [label, str(len(runs)), f'{cell("episodes_to_90", among=reached)} '
+             f'({len(reached)}/{len(runs)})', cell('steps_to_90', among=reached),
+             cell('lowest_after_90', 2, reached), cell('final_rolling_success', 2),
+             cell('eval_sampled', 2), cell('eval_greedy', 2)]
+    if blocked:
+        cells += [cell('blocked_success_last_1000', 2), cell('eval_sampled_blocked', 2),
+                  cell('eval_greedy_blocked', 2)]
+    return '| ' + ' | '.join(cells) + ' |'
 
 
 def main(argv=None) -> int:
@@ -54,11 +65,11 @@ def main(argv=None) -> int:
         groups[label] = [Path(path) for path in paths.split(',')]
     summary = {label: [run_summary(path, args.world, args.eval_episodes) for path in paths]
                for label, paths in groups.items()}
-    print('| run | seeds | episodes to 90 % (runs reaching it) | env steps to 90 % | '
-          'lowest rolling after 90 % | final rolling | eval sampled | eval greedy |')
-    print('|---|---:|---:|---:|---:|---:|---:|---:|')
+    blocked = args.world == 'circuit2'
+    print(HEADER + (BLOCKED_HEADER if blocked else ''))
+    print('|---|' + '---:|' * (10 if blocked else 7))
     for label, runs in summary.items():
-        print(row(label, runs))
+        print(row(label, runs, blocked))
     if args.curves is not None:
         plot_learning_curves([[path / 'episodes.csv' for path in paths]
                               for paths in groups.values()], args.curves,

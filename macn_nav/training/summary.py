@@ -17,6 +17,10 @@ from macn_nav.training.evaluation import evaluate
 import numpy as np
 
 
+RECENT_EPISODES = 1000
+"""How many of a run's last episodes ``blocked_success_last_1000`` looks at."""
+
+
 def first_reaching(rows, threshold: float = 0.9, window: int = 100) -> Optional[int]:
     """Index of the first row whose full-window rolling success reaches ``threshold``, or None."""
     for index in range(window - 1, len(rows)):
@@ -36,15 +40,21 @@ def curve_figures(rows) -> dict:
     Episodes and env steps to 90 %, the lowest rolling success after, the final one.
 
     ``episodes_to_90``, ``steps_to_90`` and ``lowest_after_90`` are None for a run that never
-    reached 90 %; ``episodes`` and ``env_steps`` are the run's totals.
+    reached 90 %; ``episodes`` and ``env_steps`` are the run's totals. Where the rows record
+    circuit2's bookshelf (``blocker``), ``blocked_success_last_1000`` is the goal share of the
+    blocked episodes among the last 1,000 that count in the rolling figures (no curriculum
+    start), else None.
     """
     first = first_reaching(rows)
     rolling = [float(row['rolling_success']) for row in rows]
+    blocked = [row['outcome'] == 'goal' for row in rows[-RECENT_EPISODES:]
+               if row.get('blocker') == '1' and row.get('route_start') != '1']
     return {'episodes': len(rows), 'env_steps': int(rows[-1]['env_steps']) if rows else 0,
             'episodes_to_90': int(rows[first]['episode']) if first is not None else None,
             'steps_to_90': int(rows[first]['env_steps']) if first is not None else None,
             'lowest_after_90': min(rolling[first:]) if first is not None else None,
-            'final_rolling_success': rolling[-1] if rows else 0.0}
+            'final_rolling_success': rolling[-1] if rows else 0.0,
+            'blocked_success_last_1000': float(np.mean(blocked)) if blocked else None}
 
 
 def run_summary(directory: Path, world: str, eval_episodes: int, seed: int = 0) -> dict:
