@@ -1,6 +1,7 @@
 """Episodes that end while the learner is busy wait in its queue: learned in order, logged."""
 
 import json
+import math
 
 from macn_nav.finetune.store import LearnerStore
 from macn_nav.finetune.tuner import FineTuner
@@ -21,5 +22,12 @@ def test_episodes_ending_in_slow_updates_wait_and_are_learned(tmp_path, initial)
     assert [line['steps'] for line in lines] == [7, 8, 9]
     assert [line['queued_after'] for line in lines] == [2, 1, 0]
     assert all(line['learn_seconds'] > 0.0 for line in lines)
+    # each line says in brief what the episode's updates did
+    for line, result in zip(lines, results):
+        brief = line['updates']
+        assert brief['updates'] == len(result.updates) > 0
+        assert brief['applied'] == sum(stats.applied for stats in result.updates)
+        if brief['applied']:
+            assert 0.0 < brief['entropy'] <= math.log(5) + 1e-6 and brief['grad_norm'] >= 0.0
     assert tuner.counters['episodes'] == 3 and tuner.counters['dropped_episodes'] == 0
     assert all(result.updates for result in results)

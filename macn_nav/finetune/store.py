@@ -78,16 +78,18 @@ class LearnerStore:
             raise LearningError(f'{self.pending} is unreadable: {error}') from None
 
     def append_log(self, episode: EpisodeData, trained: bool, note: str, seconds: float,
-                   waiting: int, weights: Optional[str] = None):
+                   waiting: int, weights: Optional[str] = None, updates: Optional[dict] = None):
         """
         Add one line to ``episodes.jsonl`` (``seconds`` learning it, ``waiting`` after).
 
         ``weights`` is the reason of the weights published after the episode (one of
-        :data:`macn_nav.events.WEIGHTS_REASONS`: ``update``, ``rollback``), None if none were.
+        :data:`macn_nav.events.WEIGHTS_REASONS`: ``update``, ``rollback``), None if none were;
+        ``updates`` the episode's updates in brief (:func:`macn_nav.rl.update.summarise_updates`).
         """
         line = json.dumps({'version': episode.version, 'outcome': episode.outcome,
                            'total_reward': episode.total_reward, 'steps': len(episode.actions),
                            'trained': trained, 'note': note, 'weights': weights,
+                           'updates': updates,
                            'learn_seconds': seconds,
                            'queued_after': waiting,
                            'actions': episode.actions.tolist(),

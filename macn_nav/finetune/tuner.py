@@ -27,7 +27,7 @@ from macn_nav.finetune.episodes import episode_rollouts, EpisodeData
 from macn_nav.finetune.gate import Gate
 from macn_nav.finetune.store import LearnerStore
 from macn_nav.model.policy import detach_state
-from macn_nav.rl.update import a2c_update, make_optimizer, UpdateStats
+from macn_nav.rl.update import a2c_update, make_optimizer, summarise_updates, UpdateStats
 import torch
 
 
@@ -173,7 +173,8 @@ class FineTuner:
         self.save()
         self.store.append_log(episode, any(stats.applied for stats in result.updates),
                               result.note, seconds, waiting,
-                              result.publication.reason if result.publication else None)
+                              result.publication.reason if result.publication else None,
+                              summarise_updates(result.updates))
         return result
 
     def _learn(self, episode: EpisodeData) -> LearnResult:

@@ -47,7 +47,7 @@ decisions) that surrogate, in one step or in reuse, is taken against the recorde
 import copy
 from dataclasses import dataclass
 import math
-from typing import Optional
+from typing import Optional, Sequence
 
 from macn_nav.model.policy import MACNPolicy
 from macn_nav.rl.config import A2CConfig, RLError
@@ -113,6 +113,27 @@ class UpdateStats:
 
     reuse_steps: Optional[int] = None
     """Gradient steps a reused rollout took (fewer than planned after a ``target_kl`` stop)."""
+
+
+def summarise_updates(updates: Sequence[UpdateStats]) -> dict:
+    """
+    One episode's updates in brief, for a log line (JSON-ready; None where no update had it).
+
+    ``updates`` and ``applied`` count them; ``policy_loss``, ``entropy`` and ``anchor_kl`` are
+    means over the applied ones, ``grad_norm`` their largest, ``reuse_steps`` their sum.
+    """
+    applied = [stats for stats in updates if stats.applied]
+
+    def over(name, reduce):
+        values = [getattr(stats, name) for stats in applied if getattr(stats, name) is not None]
+        return reduce(values) if values else None
+
+    def mean(values):
+        return float(sum(values) / len(values))
+    return {'updates': len(updates), 'applied': len(applied),
+            'policy_loss': over('policy_loss', mean), 'entropy': over('entropy', mean),
+            'grad_norm': over('grad_norm', max), 'anchor_kl': over('anchor_kl', mean),
+            'reuse_steps': over('reuse_steps', sum)}
 
 
 def make_optimizer(policy: MACNPolicy, config: A2CConfig) -> torch.optim.Adam:
