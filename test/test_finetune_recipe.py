@@ -35,8 +35,8 @@ def test_a_differing_setting_is_named_and_weights_without_settings_give_none():
     assert recipe_differences(config, meta.provenance) == [
         'normalize_advantages: learner False, weights trained with True',
         'collision_reward: learner 0.0, weights trained with -100.0']
-    trained = {**meta.provenance, 'settings': {**meta.provenance['settings'],
-                                                'step_reward': 1.0}}
+    settings = {**meta.provenance['settings'], 'step_reward': 1.0}
+    trained = {**meta.provenance, 'settings': settings}
     assert recipe_differences(config, trained)[-1] == (
         'step_reward: learner 0.0, weights trained with 1.0')
     assert recipe_differences(config, {'version': 'hand-made'}) == []
