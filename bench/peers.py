@@ -247,12 +247,16 @@ def run_macn(world, seed, args) -> dict:
         'steps_per_s': run.progress.env_steps / wall, 'episodes_to_90': episodes_to(rows),
         'final_rolling_success': float(rows[-1]['rolling_success']),
         'eval_success_sampled': sampled['success_rate'],
-        'eval_success_greedy': greedy['success_rate'], 'csv': str(directory / 'episodes.csv')},
+        'eval_success_greedy': greedy['success_rate'], 'csv': str(directory / 'episodes.csv'),
+        **{f'eval_success_{mode}_{route}': scored[f'success_rate_{route}']
+           for mode, scored in (('sampled', sampled), ('greedy', greedy))
+           for route in ('blocked', 'open') if f'success_rate_{route}' in scored}},
         args)
 
 
 def table(cells, args) -> str:
     """Markdown comparison, one row per peer (mean ± std across seeds)."""
+    blocked = any('eval_success_sampled_blocked' in cell for cell in cells)
     starts = 'fixed start' if args.fixed_start else (
         f'random starts, {args.route_start_fraction:g} of them on the route and '
         f'{args.reverse_start_fraction:g} reversed, {args.free_start_fraction:g} free')
@@ -261,13 +265,17 @@ def table(cells, args) -> str:
              f'{args.collision_reward:g}, step reward {args.step_reward:g}, {starts}; '
              f'evaluation: {args.eval_episodes} episodes from the fixed start.', '',
              '| peer | final rolling success | eval success sampled | eval success greedy | '
-             'episodes to 90 % (runs reaching it) | episodes in budget | env steps/s |',
-             '|---|---|---|---|---|---|---|']
+             'episodes to 90 % (runs reaching it) | episodes in budget | env steps/s |'
+             + (' eval blocked sampled | eval blocked greedy |' if blocked else ''),
+             '|---|---|---|---|---|---|---|' + ('---|---|' if blocked else '')]
     for name in dict.fromkeys(cell['peer'] for cell in cells):
         group = [cell for cell in cells if cell['peer'] == name]
-        lines.append('| ' + ' | '.join(
-            [name, *success_cells(group), mean_std([cell['episodes'] for cell in group], 0),
-             mean_std([cell['steps_per_s'] for cell in group], 0)]) + ' |')
+        row = [name, *success_cells(group), mean_std([cell['episodes'] for cell in group], 0),
+               mean_std([cell['steps_per_s'] for cell in group], 0)]
+        if blocked:  # circuit2: with the bookshelf blocking the short route
+            row += [mean_std([cell.get(f'eval_success_{mode}_blocked') for cell in group], 2)
+                    for mode in ('sampled', 'greedy')]
+        lines.append('| ' + ' | '.join(row) + ' |')
     return '\n'.join(lines) + '\n'
 
 
