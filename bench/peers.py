@@ -38,7 +38,7 @@ from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.evaluation import summarise
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
 from macn_nav.training.starts import START_SHARES, StartCurriculum
-from macn_nav.training.summary import episodes_to, mean_std
+from macn_nav.training.summary import episodes_to, evaluation_figures, mean_std
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
 from sim_bridge.worlds import get_world
@@ -153,10 +153,7 @@ def eval_figures(model, world, episodes, seed) -> dict:
     figures = {}
     for mode, deterministic in (('sampled', False), ('greedy', True)):
         scored = score_peer(model, world, episodes, seed, deterministic)
-        figures[f'eval_success_{mode}'] = scored['success_rate']
-        for route in ('blocked', 'open'):
-            if f'success_rate_{route}' in scored:
-                figures[f'eval_success_{mode}_{route}'] = scored[f'success_rate_{route}']
+        figures.update(evaluation_figures(mode, scored, 'eval_success'))
     return figures
 
 
@@ -246,11 +243,9 @@ def run_macn(world, seed, args) -> dict:
         'env_steps': run.progress.env_steps, 'episodes': run.progress.episodes,
         'steps_per_s': run.progress.env_steps / wall, 'episodes_to_90': episodes_to(rows),
         'final_rolling_success': float(rows[-1]['rolling_success']),
-        'eval_success_sampled': sampled['success_rate'],
-        'eval_success_greedy': greedy['success_rate'], 'csv': str(directory / 'episodes.csv'),
-        **{f'eval_success_{mode}_{route}': scored[f'success_rate_{route}']
-           for mode, scored in (('sampled', sampled), ('greedy', greedy))
-           for route in ('blocked', 'open') if f'success_rate_{route}' in scored}},
+        **evaluation_figures('sampled', sampled, 'eval_success'),
+        **evaluation_figures('greedy', greedy, 'eval_success'),
+        'csv': str(directory / 'episodes.csv')},
         args)
 
 

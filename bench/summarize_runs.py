@@ -66,8 +66,9 @@ def main(argv=None) -> int:
     summary = {label: [run_summary(path, args.world, args.eval_episodes) for path in paths]
                for label, paths in groups.items()}
     blocked = args.world == 'circuit2'
-    print(HEADER + (BLOCKED_HEADER if blocked else ''))
-    print('|---|' + '---:|' * (10 if blocked else 7))
+    header = HEADER + (BLOCKED_HEADER if blocked else '')
+    print(header)
+    print('|---|' + '---:|' * (header.count('|') - 2))
     for label, runs in summary.items():
         print(row(label, runs, blocked))
     if args.curves is not None:

@@ -73,12 +73,12 @@ def test_step_queues_each_ended_episode_and_gives_the_trainer_its_final_observat
         assert [row is not None for row in info['final_obs']] == ended.tolist()
         # Queued in env order, with how each episode began; the next one has begun.
         expected += [(index, *began[index]) for index in np.flatnonzero(ended)]
-        assert [(ended.env, ended.curriculum_start, ended.demonstrated)
-                for ended in env.outcomes] == expected
+        assert [(episode.env, episode.curriculum_start, episode.demonstrated)
+                for episode in env.outcomes] == expected
         assert all(env.env.batch.steps[index] == 0 for index in np.flatnonzero(ended))
     assert len(expected) >= 4  # every episode ends within STEPS steps
-    assert {ended.outcome for ended in env.outcomes} <= {'goal', 'collision', 'timeout'}
-    assert not any(ended.blocker for ended in env.outcomes)  # circuit has no bookshelf
+    assert {episode.outcome for episode in env.outcomes} <= {'goal', 'collision', 'timeout'}
+    assert not any(episode.blocker for episode in env.outcomes)  # circuit has no bookshelf
 
 
 def test_a_circuit2_episode_is_logged_with_whether_the_bookshelf_blocked_it():
@@ -91,7 +91,7 @@ def test_a_circuit2_episode_is_logged_with_whether_the_bookshelf_blocked_it():
             blocked = simulator.batch.blocker.copy()  # of the episodes now playing
             terminated, truncated = env.step(np.zeros(4, dtype=int))[2:4]
             expected += [bool(blocked[index]) for index in np.flatnonzero(terminated | truncated)]
-        assert [ended.blocker for ended in env.outcomes] == expected
+        assert [episode.blocker for episode in env.outcomes] == expected
         assert set(expected) == {False, True}
     finally:
         env.close()

@@ -57,6 +57,20 @@ def curve_figures(rows) -> dict:
             'blocked_success_last_1000': float(np.mean(blocked)) if blocked else None}
 
 
+def evaluation_figures(mode: str, scored: dict, prefix: str = 'eval') -> dict:
+    """
+    Return ``{prefix}_{mode}``, the success rate of one evaluation summary (``macn_eval``'s).
+
+    Where the summary splits by circuit2's bookshelf, also ``{prefix}_{mode}_blocked`` and
+    ``{prefix}_{mode}_open``.
+    """
+    figures = {f'{prefix}_{mode}': scored['success_rate']}
+    for route in ('blocked', 'open'):
+        if f'success_rate_{route}' in scored:
+            figures[f'{prefix}_{mode}_{route}'] = scored[f'success_rate_{route}']
+    return figures
+
+
 def run_summary(directory: Path, world: str, eval_episodes: int, seed: int = 0) -> dict:
     """
     Figures of one run directory: its ``episodes.csv``, and its ``last.safetensors`` evaluated.
@@ -72,10 +86,7 @@ def run_summary(directory: Path, world: str, eval_episodes: int, seed: int = 0) 
         policy, _ = load_checkpoint(weights)
         for mode, greedy in (('sampled', False), ('greedy', True)):
             scored = evaluate(policy, world, eval_episodes, seed=seed, greedy=greedy)
-            run[f'eval_{mode}'] = scored['success_rate']
-            for route in ('blocked', 'open'):  # circuit2: with and without the bookshelf
-                if f'success_rate_{route}' in scored:
-                    run[f'eval_{mode}_{route}'] = scored[f'success_rate_{route}']
+            run.update(evaluation_figures(mode, scored))
     return run
 
 
