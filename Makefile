@@ -29,8 +29,10 @@ lint: $(STAMP)
 	$(BIN)/ament_flake8 $(LINT_PATHS)
 	$(BIN)/ament_pep257 $(LINT_PATHS)
 
+# Two workers, one test module at a time each (a module's tests in order, its module fixtures
+# built once); every test process leases its own ROS domain (test/conftest.py).
 test: lint $(SWEEP_STAMP)
-	$(BIN)/python -m pytest test
+	$(BIN)/python -m pytest test -n 2 --dist loadfile
 
 # The ROS-free core alone (no DDS, no node processes), on every core: the loop while editing.
 unit: $(SWEEP_STAMP)
