@@ -1,6 +1,7 @@
 """MACN policy: variants, the act / unroll paths, recurrent-state resets and input checks."""
 
 from macn_nav.actions import ActionSet
+from macn_nav.checkpoint import load_checkpoint, save_checkpoint
 from macn_nav.model import (build_policy, DNCState, LSTMState, ModelConfig, ModelError,
                             Variant)
 from macn_nav.model.policy import detach_state
@@ -38,7 +39,8 @@ def test_defaults_follow_the_paper():
 
 
 @pytest.mark.parametrize('bad', [{'beams': 99}, {'vi_iterations': 0}, {'read_heads': 1.5},
-                                 {'vi_discount': 1.5}, {'value_pool': 11}])
+                                 {'vi_discount': 1.5}, {'value_pool': 11},
+                                 {'critic': 'none'}, {'critic': 1}])
 def test_bad_configs_are_refused(bad):
     with pytest.raises(ModelError):
         ModelConfig(**bad)
@@ -51,6 +53,49 @@ def test_bad_variants_and_action_counts_are_refused():
         build_policy('ac', SMALL, 1)
     with pytest.raises(ModelError):
         ModelConfig.from_dict({'beams': 100})
+
+
+def test_configs_saved_before_the_critic_key_load_with_the_shared_critic():
+    older = {key: value for key, value in SMALL.to_dict().items() if key != 'critic'}
+    assert ModelConfig.from_dict(older) == SMALL
+    assert ModelConfig.from_dict(older).critic == 'shared'
+    with pytest.raises(ModelError, match='exactly the keys'):
+        ModelConfig.from_dict({**older, 'critc': 'separate'})
+
+
+def trunk_gradients(policy, output):
+    """Which parameter groups (first name part) get a non-zero gradient from ``output``."""
+    policy.zero_grad()
+    output.sum().backward()
+    return {name.split('.')[0] for name, parameter in policy.named_parameters()
+            if parameter.grad is not None and bool(parameter.grad.abs().sum() > 0)}
+
+
+@pytest.mark.parametrize('variant', ['ac', 'ma_ac_ar'])
+def test_a_separate_critic_keeps_the_value_loss_out_of_the_trunk(variant):
+    config = ModelConfig(**{**SMALL.to_dict(), 'critic': 'separate'})
+    policy = build_policy(variant, config, 5, seed=0)
+    inputs = torch.from_numpy(scans(4, 3))
+    starts = torch.zeros(4, 3, dtype=torch.bool)
+    unroll = policy.unroll(inputs, policy.initial_state(3), starts)
+    assert trunk_gradients(policy, unroll.values) == {'critic', 'critic_dense'}
+    unroll = policy.unroll(inputs, policy.initial_state(3), starts)
+    assert trunk_gradients(policy, unroll.logits) == {'encoder', 'core', 'dense', 'actor'}
+    shared = build_policy(variant, SMALL, 5, seed=0)
+    unroll = shared.unroll(inputs, shared.initial_state(3), starts)
+    assert {'encoder', 'core', 'dense'} <= trunk_gradients(shared, unroll.values)
+
+
+def test_a_separate_critic_survives_a_checkpoint(tmp_path):
+    config = ModelConfig(**{**SMALL.to_dict(), 'critic': 'separate'})
+    policy = build_policy('ma_ac_ar', config, 5, seed=3)
+    loaded, _ = load_checkpoint(save_checkpoint(tmp_path / 'separate.safetensors', policy))
+    assert loaded.config.critic == 'separate'
+    batch = scans(1, 2)[0]
+    for one, two in zip(policy.act(batch, policy.initial_state(2), greedy=True),
+                        loaded.act(batch, loaded.initial_state(2), greedy=True)):
+        if isinstance(one, np.ndarray):
+            np.testing.assert_array_equal(one, two)
 
 
 def test_seeded_build_is_reproducible_and_leaves_the_global_rng_alone():

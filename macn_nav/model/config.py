@@ -10,6 +10,13 @@ class ModelError(ValueError):
     """A model configuration, variant, input or recurrent state that cannot be used."""
 
 
+CRITICS = ('shared', 'separate')
+"""Values of :attr:`ModelConfig.critic`."""
+
+ADDED_KEYS = {'critic': 'shared'}
+"""Keys added after checkpoints were first shipped, with the value that older ones had."""
+
+
 class Variant(str, enum.Enum):
     """Which parts of MACN a policy has; the value is the command-line flag."""
 
@@ -99,6 +106,16 @@ class ModelConfig:
     auxiliary_size: int = 128
     """Hidden width of each auxiliary network (``theta_SP``, ``theta_RP``, ``theta_AP``)."""
 
+    critic: str = 'shared'
+    """
+    What the critic ``V`` reads. ``'shared'``, the paper's Fig. 3: actor and critic are two
+    linear heads on one dense layer over the core output, so the value loss trains the encoder,
+    VI module and core as much as the policy loss does. ``'separate'`` (not in the paper): the
+    critic has its own dense layer over a stop-gradient copy of the core output, so the value
+    regression no longer moves the features the actor reads (as SB3's separate policy and value
+    networks); the encoder, VI module and core learn from the policy and auxiliary losses.
+    """
+
     def __post_init__(self):
         for field in fields(self):
             value = getattr(self, field.name)
@@ -109,6 +126,9 @@ class ModelConfig:
         if not (isinstance(self.vi_discount, (int, float)) and 0.0 < self.vi_discount <= 1.0):
             raise ModelError('ModelConfig.vi_discount must be in (0, 1], got '
                              f'{self.vi_discount!r}')
+        if self.critic not in CRITICS:
+            raise ModelError(f'ModelConfig.critic must be one of {list(CRITICS)}, got '
+                             f'{self.critic!r}')
         if self.beams % self.grid_rows:
             raise ModelError(f'{self.beams} beams cannot be reshaped into {self.grid_rows} rows')
         if min(self.grid_rows, self.grid_columns) < self.value_pool:
@@ -131,8 +151,16 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, data) -> 'ModelConfig':
-        """Inverse of :meth:`to_dict`; unknown or missing keys raise :class:`ModelError`."""
+        """
+        Inverse of :meth:`to_dict`; unknown or missing keys raise :class:`ModelError`.
+
+        A key of :data:`ADDED_KEYS` may be missing (a checkpoint older than it) and then takes
+        the value those checkpoints had.
+        """
         expected = {field.name for field in fields(cls)}
+        if isinstance(data, dict):
+            data = {**{key: value for key, value in ADDED_KEYS.items() if key not in data},
+                    **data}
         if not isinstance(data, dict) or set(data) != expected:
             raise ModelError(f'model config must have exactly the keys {sorted(expected)}, '
                              f'got {data!r}')

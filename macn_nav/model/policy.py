@@ -8,6 +8,9 @@ Per step ``t`` and sequence ``b`` of a batch ``B``::
     x_t = [phi(s_t), v_t] -> core (LSTM, or DNC for MA variants) -> dense -> actor pi(a | .)
                                                                           -> critic V(.)
 
+(with ``ModelConfig.critic = 'separate'`` the critic has its own dense layer over the core
+output, which the value loss's gradient does not pass).
+
 where each VI step is the backup
 ``V_{k+1}(s) = max_a [R(s, a) + gamma sum_{s'} f(s' | s, a) V_k(s')]`` of paper §III.A,
 eq. (15), with ``R(s, a) = R_bar(s)`` (:mod:`macn_nav.model.value_iteration`).
@@ -127,6 +130,8 @@ class MACNPolicy(nn.Module):
         self.dense = nn.Sequential(nn.Linear(core_outputs, config.dense_size), nn.ReLU())
         self.actor = nn.Linear(config.dense_size, action_count)
         self.critic = nn.Linear(config.dense_size, 1)
+        self.critic_dense = (nn.Sequential(nn.Linear(core_outputs, config.dense_size), nn.ReLU())
+                             if config.critic == 'separate' else None)
         self.auxiliary = (AuxiliaryHeads(config.feature_size, action_count,
                                          config.auxiliary_size)
                           if self.variant.auxiliary else None)
@@ -171,7 +176,12 @@ class MACNPolicy(nn.Module):
 
     def _heads(self, core_output):
         hidden = self.dense(core_output)
-        return self.actor(hidden), self.critic(hidden).squeeze(-1)
+        if self.critic_dense is not None:
+            # ModelConfig.critic 'separate': the value loss stops at its own dense layer.
+            critic_hidden = self.critic_dense(core_output.detach())
+        else:
+            critic_hidden = hidden
+        return self.actor(hidden), self.critic(critic_hidden).squeeze(-1)
 
     def unroll(self, scans: torch.Tensor, state: RecurrentState,
                episode_starts: torch.Tensor) -> Unroll:
