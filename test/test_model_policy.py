@@ -63,7 +63,7 @@ def test_configs_saved_before_the_critic_key_load_with_the_shared_critic():
         ModelConfig.from_dict({**older, 'critc': 'separate'})
 
 
-def trunk_gradients(policy, output):
+def groups_with_gradient(policy, output):
     """Which parameter groups (first name part) get a non-zero gradient from ``output``."""
     policy.zero_grad()
     output.sum().backward()
@@ -78,12 +78,12 @@ def test_a_separate_critic_keeps_the_value_loss_out_of_the_trunk(variant):
     inputs = torch.from_numpy(scans(4, 3))
     starts = torch.zeros(4, 3, dtype=torch.bool)
     unroll = policy.unroll(inputs, policy.initial_state(3), starts)
-    assert trunk_gradients(policy, unroll.values) == {'critic', 'critic_dense'}
+    assert groups_with_gradient(policy, unroll.values) == {'critic', 'critic_dense'}
     unroll = policy.unroll(inputs, policy.initial_state(3), starts)
-    assert trunk_gradients(policy, unroll.logits) == {'encoder', 'core', 'dense', 'actor'}
+    assert groups_with_gradient(policy, unroll.logits) == {'encoder', 'core', 'dense', 'actor'}
     shared = build_policy(variant, SMALL, 5, seed=0)
     unroll = shared.unroll(inputs, shared.initial_state(3), starts)
-    assert {'encoder', 'core', 'dense'} <= trunk_gradients(shared, unroll.values)
+    assert {'encoder', 'core', 'dense'} <= groups_with_gradient(shared, unroll.values)
 
 
 def test_a_separate_critic_survives_a_checkpoint(tmp_path):
@@ -92,10 +92,10 @@ def test_a_separate_critic_survives_a_checkpoint(tmp_path):
     loaded, _ = load_checkpoint(save_checkpoint(tmp_path / 'separate.safetensors', policy))
     assert loaded.config.critic == 'separate'
     batch = scans(1, 2)[0]
-    for one, two in zip(policy.act(batch, policy.initial_state(2), greedy=True),
-                        loaded.act(batch, loaded.initial_state(2), greedy=True)):
-        if isinstance(one, np.ndarray):
-            np.testing.assert_array_equal(one, two)
+    saved = policy.act(batch, policy.initial_state(2), greedy=True)
+    restored = loaded.act(batch, loaded.initial_state(2), greedy=True)
+    for field in ('actions', 'values', 'probabilities'):
+        np.testing.assert_array_equal(getattr(saved, field), getattr(restored, field))
 
 
 def test_seeded_build_is_reproducible_and_leaves_the_global_rng_alone():

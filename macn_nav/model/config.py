@@ -159,8 +159,7 @@ class ModelConfig:
         """
         expected = {field.name for field in fields(cls)}
         if isinstance(data, dict):
-            data = {**{key: value for key, value in ADDED_KEYS.items() if key not in data},
-                    **data}
+            data = {**ADDED_KEYS, **data}
         if not isinstance(data, dict) or set(data) != expected:
             raise ModelError(f'model config must have exactly the keys {sorted(expected)}, '
                              f'got {data!r}')
