@@ -25,7 +25,8 @@ NAMED_BEFORE = {
 
 
 def test_every_field_is_a_parameter_with_its_docstring_default_and_range():
-    fixed = {'imitation_weight', 'bootstrap_truncation', 'minibatches', 'exploration_persistence'}
+    fixed = {'imitation_weight', 'bootstrap_truncation', 'minibatches', 'exploration_persistence',
+             'anchor_average'}
     a2c_names = {item.name for item in fields(A2CConfig)} - fixed
     assert set(TABLE) == ({item.name for item in fields(LearnerNodeSettings)} | a2c_names
                           | {'step_reward', 'goal_reward', 'collision_reward'}

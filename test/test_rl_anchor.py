@@ -4,9 +4,10 @@ import copy
 from dataclasses import replace
 
 from macn_nav.model import build_policy
-from macn_nav.rl import a2c_update, A2CConfig, make_optimizer, RLError
+from macn_nav.rl import a2c_update, A2CConfig, make_optimizer, RLError, Trainer
 import pytest
-from test_rl_reuse import collected  # noqa: I100 - the small model on the real vector env
+from test_rl_recipe import SMALL, walk  # noqa: I100 - the small model, the real vector env
+from test_rl_reuse import collected
 import torch
 
 
@@ -77,3 +78,34 @@ def test_anchor_logits_of_the_wrong_shape_are_refused():
     with pytest.raises(RLError, match='anchor_logits has shape'):
         updated(policy, rollout, A2CConfig(rollout_steps=6, anchor_coefficient=1.0),
                 torch.zeros(2, 2, 3))
+
+
+def anchored_trainer(config):
+    return Trainer(walk(count=4), build_policy('ma_ac_ar', SMALL, 3, seed=0), config, seed=0)
+
+
+def test_the_trainer_keeps_no_anchor_when_the_penalty_is_off():
+    trainer = anchored_trainer(A2CConfig(rollout_steps=6))
+    assert trainer.anchor is None and trainer.step().update.anchor_kl is None
+
+
+def test_the_trainers_anchor_is_the_moving_average_of_the_weights():
+    trainer = anchored_trainer(A2CConfig(rollout_steps=6, anchor_coefficient=1.0,
+                                         anchor_average=0.5))
+    expected = weights(trainer.policy)
+    for update in range(3):
+        stats = trainer.step().update
+        assert stats.applied and stats.anchor_kl is not None
+        if update == 0:  # the anchor starts as a copy of the weights: nothing to resist yet
+            assert stats.anchor_kl == pytest.approx(0.0, abs=1e-6)
+        expected = {name: 0.5 * tensor + 0.5 * weights(trainer.policy)[name]
+                    for name, tensor in expected.items()}
+        for name, tensor in weights(trainer.anchor).items():
+            torch.testing.assert_close(tensor, expected[name], atol=1e-6, rtol=0)
+    assert not any(tensor.requires_grad for tensor in trainer.anchor.parameters())
+
+
+@pytest.mark.parametrize('average', [1.0, 1.5, -0.1, float('nan')])
+def test_an_anchor_average_outside_0_1_is_refused(average):
+    with pytest.raises(RLError, match='anchor_average'):
+        A2CConfig(anchor_average=average)

@@ -74,10 +74,11 @@ class LearnerConfig:
         # imitation weight: the robot's rollouts have no expert labels for it to act on; no
         # truncation bootstrap: a robot episode ends by goal, collision or abort, never a cap;
         # no minibatches: they split environments, and a robot is one; no exploration
-        # persistence: the policy node chooses the robot's actions, not the learner.
+        # persistence: the policy node chooses the robot's actions, not the learner; no anchor
+        # average: the learner anchors to its last good weights, not to an average.
         metadata={'prefix': '', 'ranges': A2C_RANGES,
                   'fixed': ('imitation_weight', 'bootstrap_truncation', 'minibatches',
-                            'exploration_persistence')})
+                            'exploration_persistence', 'anchor_average')})
     """
     The update's hyper-parameters (``T`` = 30-step returns, gamma, alpha, beta, lambdas).
 

@@ -166,6 +166,17 @@ class A2CConfig:
     anchors to its last good weights). 0, the default, adds nothing: the update is unchanged.
     """
 
+    anchor_average: float = 0.99
+    """
+    Where the anchor of :attr:`anchor_coefficient` comes from in simulation training
+    (:class:`~macn_nav.rl.trainer.Trainer`; not in the paper): an exponential moving average
+    of the weights, ``theta_bar <- a theta_bar + (1 - a) theta`` after every applied update,
+    with ``a`` this value, so the penalty resists a drift of the policy over about
+    ``1 / (1 - a)`` updates rather than a single step. Must be in [0, 1); 0 anchors to the
+    weights before the last update. The on-robot learner ignores it (it anchors to its
+    last good weights).
+    """
+
     def __post_init__(self):
         for name in ('rollout_steps', 'epochs', 'minibatches'):
             value = getattr(self, name)
@@ -181,6 +192,9 @@ class A2CConfig:
                               f'got {value!r}')
         if self.trace_decay > 1.0:
             raise RLError(f'A2CConfig.trace_decay must be in [0, 1], got {self.trace_decay!r}')
+        if self.anchor_average >= 1.0:
+            raise RLError(f'A2CConfig.anchor_average must be in [0, 1), got '
+                          f'{self.anchor_average!r}')
         if self.exploration_persistence < 1.0:
             raise RLError(f'A2CConfig.exploration_persistence must be >= 1 step, got '
                           f'{self.exploration_persistence!r}')

@@ -22,8 +22,14 @@ cover the states the policy itself reaches (DAgger) for the update's imitation t
 optional ``demonstrating()`` (-> bool ``(B,)``) is true, the expert's action is executed
 instead (DAgger's mixture): those episodes reach states the policy's own early mistakes never
 would, and the rollout records the executed actions.
+
+With ``anchor_coefficient > 0`` the trainer keeps an anchor policy, an exponential moving
+average of the weights (``anchor_average``), and gives every update the anchor's logits on the
+rollout (its own recurrent state carried from rollout to rollout) for the KL penalty. The
+anchor is not part of a training state: a resumed run starts it from the resumed weights.
 """
 
+import copy
 from dataclasses import dataclass
 from typing import Callable, List, Optional
 
@@ -96,6 +102,10 @@ class Trainer:
         self.observations = reset[0] if isinstance(reset, tuple) else reset
         self.episode_start = np.ones(self.envs, dtype=bool)
         self.state = policy.initial_state(self.envs)
+        self.anchor, self.anchor_state = None, None
+        if config.anchor_coefficient > 0.0:
+            self.anchor = copy.deepcopy(policy).eval().requires_grad_(False)
+            self.anchor_state = self.anchor.initial_state(self.envs)
         self.env_steps = 0
         self.updates = 0
         self._returns = np.zeros(self.envs)
@@ -152,6 +162,24 @@ class Trainer:
             values[rows] = decided[rows]
         return values
 
+    def _anchor_logits(self, rollout) -> Optional[torch.Tensor]:
+        """Return the anchor's logits ``(T, B, actions)`` on the rollout (None: no anchor)."""
+        if self.anchor is None:
+            return None
+        with torch.no_grad():
+            anchored = self.anchor.unroll(rollout.scans[:-1], self.anchor_state,
+                                          rollout.episode_starts[:-1])
+        self.anchor_state = anchored.state
+        return anchored.logits
+
+    def _average_into_anchor(self) -> None:
+        """``theta_bar <- a theta_bar + (1 - a) theta`` (``a``: ``anchor_average``)."""
+        with torch.no_grad():
+            for average, current in zip(self.anchor.parameters(), self.policy.parameters()):
+                average.lerp_(current, 1.0 - self.config.anchor_average)
+            for average, current in zip(self.anchor.buffers(), self.policy.buffers()):
+                average.copy_(current)
+
     @property
     def counters(self) -> dict:
         """Progress counters, as saved by :func:`macn_nav.checkpoint.save_training_state`."""
@@ -165,7 +193,10 @@ class Trainer:
     def step(self) -> TrainStep:
         """Collect one rollout and update on it."""
         rollout, episodes = self.collect()
-        stats = a2c_update(self.policy, self.optimizer, rollout, self.config, self.generator)
+        stats = a2c_update(self.policy, self.optimizer, rollout, self.config, self.generator,
+                           anchor_logits=self._anchor_logits(rollout))
+        if stats.applied and self.anchor is not None:
+            self._average_into_anchor()
         self.updates += 1
         return TrainStep(stats, episodes, self.env_steps)
 

@@ -273,7 +273,7 @@ class TrainingRun:
         for name in ('total_loss', 'policy_loss', 'value_loss', 'entropy', 'grad_norm',
                      'state_prediction_loss', 'reward_prediction_loss',
                      'action_prediction_loss', 'imitation_loss', 'expert_agreement',
-                     'reuse_steps'):
+                     'reuse_steps', 'anchor_kl'):
             value = getattr(stats, name)
             if value is not None:
                 self.writer.add_scalar(f'update/{name}', value, self.progress.env_steps)
