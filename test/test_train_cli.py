@@ -52,6 +52,8 @@ def test_a_tiny_run_writes_logs_checkpoints_and_a_curve(tiny_run):
     assert len(rows) >= 4 and [int(row['episode']) for row in rows] == list(
         range(1, len(rows) + 1))
     assert {row['outcome'] for row in rows} <= {'goal', 'collision', 'timeout'}
+    # Every episode ends inside circuit's outer walls, whose inner faces are at 0 and 5.7 m.
+    assert all(0.0 < float(row[axis]) < 5.7 for row in rows for axis in ('end_x', 'end_y'))
     assert (tiny_run / 'learning_curve.png').stat().st_size > 1000
     assert any((tiny_run / 'tensorboard').iterdir())
     policy, metadata = load_checkpoint(tiny_run / 'last.safetensors')

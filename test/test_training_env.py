@@ -65,6 +65,8 @@ def test_step_queues_each_ended_episode_and_gives_the_trainer_its_final_observat
     expected = []
     for _ in range(2 * STEPS):
         began = list(zip(env.curriculum_started.tolist(), env.demonstrating.tolist()))
+        queued = len(env.outcomes)
+        before = env.env.batch.poses.copy()
         observations, rewards, terminated, truncated, info = env.step(np.zeros(2, dtype=int))
         assert observations.shape == (2, 100) and rewards.shape == (2,)
         assert set(info) == {'final_obs', '_final_obs'}
@@ -76,6 +78,11 @@ def test_step_queues_each_ended_episode_and_gives_the_trainer_its_final_observat
         assert [(episode.env, episode.curriculum_start, episode.demonstrated)
                 for episode in env.outcomes] == expected
         assert all(env.env.batch.steps[index] == 0 for index in np.flatnonzero(ended))
+        # Where it ended: one step (at most ~0.1 m) on from where it was, not the new start.
+        for episode in env.outcomes[queued:]:
+            moved = np.hypot(episode.end_x - before[episode.env, 0],
+                             episode.end_y - before[episode.env, 1])
+            assert 0.0 < moved < 0.2
     assert len(expected) >= 4  # every episode ends within STEPS steps
     assert {episode.outcome for episode in env.outcomes} <= {'goal', 'collision', 'timeout'}
     assert not any(episode.blocker for episode in env.outcomes)  # circuit has no bookshelf

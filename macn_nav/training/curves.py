@@ -11,11 +11,14 @@ from pathlib import Path
 import numpy as np
 
 CSV_FIELDS = ('episode', 'env_steps', 'env', 'route_start', 'demonstrated', 'outcome', 'reward',
-              'length', 'rolling_success', 'rolling_reward', 'wall_time', 'blocker')
+              'length', 'rolling_success', 'rolling_reward', 'wall_time', 'blocker', 'end_x',
+              'end_y')
 """
 Columns of ``episodes.csv``; ``wall_time`` is the only one that depends on the machine.
-``blocker``: 1 where circuit2's bookshelf blocked the short route (last: a file written before
-it existed, rewritten on resume, leaves it empty in its old rows).
+``blocker``: 1 where circuit2's bookshelf blocked the short route; ``end_x``, ``end_y``: the
+robot's world position (m) on the episode's last step, so where collisions happen can be
+mapped. Columns are only ever appended: a file written before one existed, rewritten on
+resume, leaves it empty in its old rows.
 """
 
 

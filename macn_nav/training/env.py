@@ -25,6 +25,12 @@ class EndedEpisode(NamedTuple):
     blocker: bool
     """circuit2's bookshelf blocked the short route."""
 
+    end_x: float
+    """World x (m) of the robot on the episode's last step: where it crashed, timed out or won."""
+
+    end_y: float
+    """World y (m) of the robot on the episode's last step."""
+
 
 class TrainingEnv:
     """
@@ -75,7 +81,8 @@ class TrainingEnv:
             if info['outcome'] is not None:
                 self.outcomes.append(EndedEpisode(
                     index, info['outcome'], bool(self.curriculum_started[index]),
-                    bool(self.demonstrating[index]), bool(info['blocker'])))
+                    bool(self.demonstrating[index]), bool(info['blocker']),
+                    float(info['pose'][0]), float(info['pose'][1])))
                 self._begin_episode(observations, index)
         return observations, rewards, terminated, truncated, {
             'final_obs': finals, '_final_obs': np.array([row is not None for row in finals])}

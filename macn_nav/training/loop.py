@@ -263,7 +263,8 @@ class TrainingRun:
                          'length': episode.length, 'rolling_success': round(success, 4),
                          'rolling_reward': round(reward, 3),
                          'wall_time': round(self.progress.wall_time, 2),
-                         'blocker': int(ended.blocker)})
+                         'blocker': int(ended.blocker), 'end_x': round(ended.end_x, 3),
+                         'end_y': round(ended.end_y, 3)})
             self.writer.add_scalar('episode/reward', episode.total_reward, self.progress.episodes)
             self.writer.add_scalar('episode/length', episode.length, self.progress.episodes)
             self.writer.add_scalar('episode/rolling_success', success, self.progress.episodes)
