@@ -108,8 +108,12 @@ def summarise(results, world, greedy, seed, keep_trajectories=0) -> dict:
     return summary
 
 
-def save_trajectories(path, world: str, trajectories, map_options: Optional[dict] = None) -> None:
-    """Draw the kept episodes' paths over the world (green goal, red collision, grey timeout)."""
+OUTCOME_COLOURS = {'goal': 'tab:green', 'collision': 'tab:red', 'timeout': '0.5'}
+"""How plots of episodes colour each outcome."""
+
+
+def world_figure(world: str, map_options: Optional[dict] = None):
+    """Return ``(pyplot, figure, axis)`` with the world drawn: walls, bookshelf, goal circle."""
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot
@@ -120,13 +124,18 @@ def save_trajectories(path, world: str, trajectories, map_options: Optional[dict
     for box in spec.walls + spec.blocker:
         corners = np.array(box.corners())
         axis.fill(corners[:, 0], corners[:, 1], color='0.35')
-    colours = {'goal': 'tab:green', 'collision': 'tab:red', 'timeout': '0.5'}
-    for outcome, points in trajectories:
-        points = np.array(points)
-        axis.plot(points[:, 0], points[:, 1], color=colours[outcome], linewidth=0.8)
     axis.add_patch(pyplot.Circle((spec.goal.x, spec.goal.y), spec.goal.radius, fill=False,
                                  color='tab:green', linewidth=2))
     axis.set_aspect('equal')
+    return pyplot, figure, axis
+
+
+def save_trajectories(path, world: str, trajectories, map_options: Optional[dict] = None) -> None:
+    """Draw the kept episodes' paths over the world (green goal, red collision, grey timeout)."""
+    pyplot, figure, axis = world_figure(world, map_options)
+    for outcome, points in trajectories:
+        points = np.array(points)
+        axis.plot(points[:, 0], points[:, 1], color=OUTCOME_COLOURS[outcome], linewidth=0.8)
     axis.set_title(f'{world}: {len(trajectories)} episodes')
     figure.savefig(path, dpi=80)
     pyplot.close(figure)
