@@ -9,7 +9,7 @@ from macn_nav.checkpoint import load_checkpoint
 from macn_nav.cli import evaluate, train
 from macn_nav.tasks import TASKS
 from macn_nav.training.loop import TrainingRun
-from macn_nav.training.settings import TrainSettings
+from macn_nav.training.settings import TrainError, TrainSettings
 from macn_nav.weights import default_checkpoint
 import pytest
 from sim_bridge.scripted import PathTeacher
@@ -221,6 +221,27 @@ def test_the_linear_schedule_anneals_the_step_size_to_zero_over_the_step_budget(
     run.finish()
     # 4 rollouts of 2 x 30 steps; each is taken at the share of the budget left before it.
     assert rates == pytest.approx([5e-4 * left for left in (1.0, 0.75, 0.5, 0.25)])
+
+
+def test_success_annealing_scales_the_step_size_by_the_failures_once_the_window_is_full(
+        tmp_path):
+    settings = replace(TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), rolling_window=4,
+                       success_annealing_from=0.5)
+    run = TrainingRun(settings, tmp_path / 'annealed', resume=False, command='test')
+
+    def rate_after(outcomes):
+        run.recent = [(goal, 0.0) for goal in outcomes]
+        run._set_learning_rate()
+        return run.trainer.optimizer.param_groups[0]['lr']
+    try:
+        assert rate_after([True, True, True]) == pytest.approx(5e-4)  # window not yet full
+        assert rate_after([False, True, False, False]) == pytest.approx(5e-4)  # 25 %: below
+        assert rate_after([True, True, True, False]) == pytest.approx(5e-4 * 0.5)  # 75 %
+        assert rate_after([True] * 4) == 0.0
+    finally:
+        run.env.close()
+    with pytest.raises(TrainError, match='success_annealing_from'):
+        replace(settings, success_annealing_from=1.0)
 
 
 def test_set_overrides_preset_keys_and_refuses_unknown_ones(tmp_path, capsys):

@@ -126,10 +126,10 @@ class TrainingRun:
         self.trainer = Trainer(self.env, policy, settings.a2c, seed=session_seed,
                                optimizer=optimizer, expert=self._expert(),
                                demonstrating=lambda: self.env.demonstrating)
-        self._set_learning_rate()
-        self.progress.sessions += 1
         self.recent = []
         self._read_history()
+        self._set_learning_rate()
+        self.progress.sessions += 1
         self._writer = None
 
     def _set_learning_rate(self):
@@ -137,7 +137,9 @@ class TrainingRun:
         Give the optimizer the learning rate of the current phase and budget.
 
         ``a2c.learning_rate`` while imitating, then ``a2c_phase_learning_rate`` when set; with
-        the ``linear`` schedule scaled by the share of the budget still left.
+        the ``linear`` schedule scaled by the share of the budget still left, and with
+        ``success_annealing_from`` by the failure rate's share above it, once the rolling
+        window is full.
         """
         settings = self.settings
         rate = settings.a2c.learning_rate
@@ -147,6 +149,9 @@ class TrainingRun:
             spent = (self.progress.episodes / settings.episodes if settings.episodes is not None
                      else self.progress.env_steps / settings.steps)
             rate *= max(1.0 - spent, 0.0)
+        threshold = settings.success_annealing_from
+        if threshold is not None and len(self.recent) >= settings.rolling_window:
+            rate *= min(1.0, (1.0 - self.rolling()[0]) / (1.0 - threshold))
         for group in self.trainer.optimizer.param_groups:
             group['lr'] = rate
 
@@ -278,6 +283,9 @@ class TrainingRun:
             value = getattr(stats, name)
             if value is not None:
                 self.writer.add_scalar(f'update/{name}', value, self.progress.env_steps)
+        self.writer.add_scalar('update/learning_rate',
+                               self.trainer.optimizer.param_groups[0]['lr'],
+                               self.progress.env_steps)
         self.progress.wall_time += time.monotonic() - started
         return len(rows)
 

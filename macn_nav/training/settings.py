@@ -127,6 +127,15 @@ class TrainSettings:
     rate to 0 at the end of the budget (episodes or steps; not in the paper), so that a policy
     that has converged is no longer pushed around by the noise of single rollouts."""
 
+    success_annealing_from: Optional[float] = None
+    """Rolling success rate above which the step size is scaled down (not in the paper): by
+    ``min(1, (1 - s) / (1 - success_annealing_from))`` with ``s`` the rolling success over the
+    last ``rolling_window`` start-region episodes (full rate until the window is full), on top
+    of ``learning_rate_schedule``; so at 100 % success the weights stand still, and every
+    failure gives the update its step size back. Meant for rollout reuse (``a2c.epochs``),
+    whose extra steps keep moving a policy that already succeeds. None (default): off; else
+    in [0, 1)."""
+
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -164,6 +173,11 @@ class TrainSettings:
         if self.learning_rate_schedule not in SCHEDULES:
             raise TrainError(f'learning_rate_schedule must be one of {list(SCHEDULES)}, got '
                              f'{self.learning_rate_schedule!r}')
+        value = self.success_annealing_from
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or not 0.0 <= value < 1.0):
+            raise TrainError(f'success_annealing_from must be null or a number in [0, 1), got '
+                             f'{value!r}')
         if self.initialisation not in INITIALISATIONS:
             raise TrainError(f'initialisation must be one of {list(INITIALISATIONS)}, got '
                              f'{self.initialisation!r}')
