@@ -73,10 +73,14 @@ class Progress:
     wall_time: float = 0.0
     """Seconds spent training over all sessions."""
 
+    rollbacks: int = 0
+    """Times training went back to the best weights (``rollback_margin``)."""
+
     def counters(self) -> dict:
         """Return the integer fields (checkpoint counters)."""
         return {'episodes': self.episodes, 'env_steps': self.env_steps,
-                'updates': self.updates, 'sessions': self.sessions}
+                'updates': self.updates, 'sessions': self.sessions,
+                'rollbacks': self.rollbacks}
 
     def measures(self) -> dict:
         """Return the real-valued fields (kept in the provenance)."""
@@ -127,6 +131,7 @@ class TrainingRun:
                                optimizer=optimizer, expert=self._expert(),
                                demonstrating=lambda: self.env.demonstrating)
         self.recent = []
+        self._fallback = None  # the best window's weights (rollback_margin)
         self._read_history()
         self._set_learning_rate()
         self.progress.sessions += 1
@@ -275,6 +280,7 @@ class TrainingRun:
             self.writer.add_scalar('episode/rolling_success', success, self.progress.episodes)
             self._checkpoints(success, reward)
         write_rows(self.directory / 'episodes.csv', rows)
+        self._roll_back_if_worse()
         stats = result.update
         for name in ('total_loss', 'policy_loss', 'value_loss', 'entropy', 'grad_norm',
                      'state_prediction_loss', 'reward_prediction_loss',
@@ -289,12 +295,25 @@ class TrainingRun:
         self.progress.wall_time += time.monotonic() - started
         return len(rows)
 
+    def _roll_back_if_worse(self):
+        """Go back to the best weights if the rolling success fell ``rollback_margin`` below."""
+        margin = self.settings.rollback_margin
+        if margin is None or self._fallback is None:
+            return
+        if self.rolling()[0] < self.progress.best_success - margin:
+            self.trainer.go_back_to(self._fallback)
+            self.progress.rollbacks += 1
+            self.writer.add_scalar('train/rollbacks', self.progress.rollbacks,
+                                   self.progress.env_steps)
+
     def _checkpoints(self, success, reward):
         progress, settings = self.progress, self.settings
         warm = len(self.recent) >= settings.rolling_window
         if warm and (success, reward) > (progress.best_success, progress.best_reward):
             progress.best_success, progress.best_reward = success, reward
             self.save_weights('best.safetensors')
+            if settings.rollback_margin is not None:
+                self._fallback = self.trainer.snapshot()
         if progress.episodes % settings.checkpoint_every == 0:
             self.save_weights('last.safetensors')
             self.save_state()
