@@ -247,7 +247,7 @@ def test_success_annealing_scales_the_step_size_by_the_failures_once_the_window_
 
 def test_rollback_margin_goes_back_to_the_best_weights_while_the_window_is_low(tmp_path):
     settings = replace(TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), rolling_window=4,
-                       rollback_margin=0.3)
+                       rollback_margin=0.3, rollback_from=0.8)
     run = TrainingRun(settings, tmp_path / 'rollback', resume=False, command='test')
     policy, optimizer = run.trainer.policy, run.trainer.optimizer
 
@@ -269,6 +269,9 @@ def test_rollback_margin_goes_back_to_the_best_weights_while_the_window_is_low(t
         run._roll_back_if_worse()
         return run.progress.rollbacks
     try:
+        run.recent = [(goal, 0.0) for goal in (True, True, True, False)]
+        run._checkpoints(*run.rolling())  # 75 %: a best below rollback_from is not kept
+        assert fall_to([True, False, False, False]) == 0
         drift()
         run.recent = [(True, 0.0)] * 4
         run._checkpoints(*run.rolling())  # a new best: its weights are kept
@@ -286,6 +289,9 @@ def test_rollback_margin_goes_back_to_the_best_weights_while_the_window_is_low(t
     for bad in (0.0, 1.0, True):
         with pytest.raises(TrainError, match='rollback_margin'):
             replace(settings, rollback_margin=bad)
+    for bad in (-0.1, 1.5, None):
+        with pytest.raises(TrainError, match='rollback_from'):
+            replace(settings, rollback_from=bad)
 
 
 def test_set_overrides_preset_keys_and_refuses_unknown_ones(tmp_path, capsys):

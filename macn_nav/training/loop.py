@@ -312,7 +312,7 @@ class TrainingRun:
         if warm and (success, reward) > (progress.best_success, progress.best_reward):
             progress.best_success, progress.best_reward = success, reward
             self.save_weights('best.safetensors')
-            if settings.rollback_margin is not None:
+            if settings.rollback_margin is not None and success >= settings.rollback_from:
                 self._fallback = self.trainer.snapshot()
         if progress.episodes % settings.checkpoint_every == 0:
             self.save_weights('last.safetensors')
