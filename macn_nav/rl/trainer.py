@@ -77,8 +77,9 @@ class Snapshot(NamedTuple):
 class TrainStep:
     """One collected rollout and its update."""
 
-    update: UpdateStats
-    """The update's losses and whether it was applied."""
+    update: Optional[UpdateStats]
+    """The update's losses and whether it was applied; None when the rollout was only
+    collected (``step(learn=False)``)."""
 
     episodes: List[Episode]
     """Episodes that ended while collecting the rollout."""
@@ -220,9 +221,11 @@ class Trainer:
         if self.anchor is not None and snapshot.anchor is not None:
             self.anchor.load_state_dict(snapshot.anchor)
 
-    def step(self) -> TrainStep:
-        """Collect one rollout and update on it."""
+    def step(self, learn: bool = True) -> TrainStep:
+        """Collect one rollout and, unless ``learn`` is False, update on it."""
         rollout, episodes = self.collect()
+        if not learn:
+            return TrainStep(None, episodes, self.env_steps)
         stats = a2c_update(self.policy, self.optimizer, rollout, self.config, self.generator,
                            anchor_logits=self._anchor_logits(rollout))
         if stats.applied and self.anchor is not None:

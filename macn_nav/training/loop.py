@@ -74,7 +74,7 @@ class Progress:
     """Seconds spent training over all sessions."""
 
     rollbacks: int = 0
-    """Times training went back to the best weights (``rollback_margin``)."""
+    """Times training fell back to the best weights (``rollback_margin``)."""
 
     def counters(self) -> dict:
         """Return the integer fields (checkpoint counters)."""
@@ -132,6 +132,7 @@ class TrainingRun:
                                demonstrating=lambda: self.env.demonstrating)
         self.recent = []
         self._fallback = None  # the best window's weights (rollback_margin)
+        self._holding = False  # the fallback drives, frozen, until the window recovers
         self._read_history()
         self._set_learning_rate()
         self.progress.sessions += 1
@@ -252,9 +253,9 @@ class TrainingRun:
             self.trainer.expert = None
             self.env.demonstration_fraction = 0.0
         self._set_learning_rate()
-        result = self.trainer.step()
+        result = self.trainer.step(learn=not self._holding)
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
-        self.progress.updates += 1
+        self.progress.updates += result.update is not None
         rows = []
         for episode in result.episodes:
             ended = self.env.outcomes.pop(0)
@@ -280,8 +281,13 @@ class TrainingRun:
             self.writer.add_scalar('episode/rolling_success', success, self.progress.episodes)
             self._checkpoints(success, reward)
         write_rows(self.directory / 'episodes.csv', rows)
-        self._roll_back_if_worse()
-        stats = result.update
+        if result.update is not None:
+            self._log_update(result.update)
+        self._fall_back_while_worse()
+        self.progress.wall_time += time.monotonic() - started
+        return len(rows)
+
+    def _log_update(self, stats):
         for name in ('total_loss', 'policy_loss', 'value_loss', 'entropy', 'grad_norm',
                      'state_prediction_loss', 'reward_prediction_loss',
                      'action_prediction_loss', 'imitation_loss', 'expert_agreement',
@@ -292,19 +298,27 @@ class TrainingRun:
         self.writer.add_scalar('update/learning_rate',
                                self.trainer.optimizer.param_groups[0]['lr'],
                                self.progress.env_steps)
-        self.progress.wall_time += time.monotonic() - started
-        return len(rows)
 
-    def _roll_back_if_worse(self):
-        """Go back to the best weights if the rolling success fell ``rollback_margin`` below."""
+    def _fall_back_while_worse(self):
+        """
+        Hold the best weights while the rolling success is ``rollback_margin`` below the best.
+
+        Entering the hold restores the kept copy (a fall-back, counted); while it lasts the
+        rollouts are collected without updates, so the window refills with the best weights'
+        episodes. Learning from the copy at every dip instead (tried) lets the failures give
+        success annealing its step size back, and one such step from a sharp policy drives
+        worse than the drift it undid.
+        """
         margin = self.settings.rollback_margin
         if margin is None or self._fallback is None:
             return
-        if self.rolling()[0] < self.progress.best_success - margin:
+        worse = self.rolling()[0] < self.progress.best_success - margin
+        if worse and not self._holding:
             self.trainer.go_back_to(self._fallback)
             self.progress.rollbacks += 1
             self.writer.add_scalar('train/rollbacks', self.progress.rollbacks,
                                    self.progress.env_steps)
+        self._holding = worse
 
     def _checkpoints(self, success, reward):
         progress, settings = self.progress, self.settings

@@ -141,10 +141,10 @@ class TrainSettings:
     (not in the paper; sim training's counterpart of the robot learner's gate): whenever the
     full rolling window reaches a new best (``best.safetensors``), the weights, optimiser
     state and anchor are copied in memory; when the rolling success falls below that best
-    minus this margin, the next update starts from the copy, and so does every update while
-    the window stays that low: the episodes refilling it are those of weights one update from
-    the best. The copy is not part of the training state: a resumed run has none until its
-    next best. None (default): off; else in (0, 1)."""
+    minus this margin, the copy drives, unchanged, until the window is back within the margin
+    (rollouts are collected, no update is made), and learning goes on from it. The copy is
+    not part of the training state: a resumed run has none until its next best. None
+    (default): off; else in (0, 1)."""
 
     rollback_from: float = 0.5
     """The lowest rolling success of a best window that ``rollback_margin`` keeps to fall back
