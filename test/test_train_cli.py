@@ -13,7 +13,6 @@ from macn_nav.training.settings import TrainError, TrainSettings
 from macn_nav.weights import default_checkpoint
 import pytest
 from sim_bridge.scripted import PathTeacher
-import torch
 import yaml
 
 TINY = ['--world', 'circuit', '--variant', 'ma_ac_ar', '--num-envs', '2', '--no-progress']
@@ -243,64 +242,6 @@ def test_success_annealing_scales_the_step_size_by_the_failures_once_the_window_
         run.env.close()
     with pytest.raises(TrainError, match='success_annealing_from'):
         replace(settings, success_annealing_from=1.0)
-
-
-def test_rollback_margin_holds_the_best_weights_while_the_window_is_low(tmp_path):
-    settings = replace(TrainSettings.from_dict(yaml.safe_load(TINY_PRESET)), rolling_window=4,
-                       rollback_margin=0.3, rollback_from=0.8)
-    run = TrainingRun(settings, tmp_path / 'rollback', resume=False, command='test')
-    policy, optimizer = run.trainer.policy, run.trainer.optimizer
-
-    def weights():
-        return [tensor.clone() for tensor in policy.state_dict().values()]
-
-    def moments():
-        return [value.clone() for state in optimizer.state_dict()['state'].values()
-                for value in state.values()]
-
-    def same(left, right):
-        return all(torch.equal(a, b) for a, b in zip(left, right))
-
-    def drift():
-        # A real optimiser step, so Adam's moments change as well as the weights.
-        optimizer.zero_grad()
-        sum(parameter.sum() for parameter in policy.parameters()).backward()
-        optimizer.step()
-
-    def fall_to(outcomes):
-        run.recent = [(goal, 0.0) for goal in outcomes]
-        run._fall_back_while_worse()
-        return run.progress.rollbacks
-    try:
-        run.step()
-        run.recent = [(goal, 0.0) for goal in (True, True, True, False)]
-        run._checkpoints(*run.rolling())  # 75 %: a best below rollback_from is not kept
-        assert fall_to([True, False, False, False]) == 0 and not run._holding
-        run.step()
-        run.recent = [(True, 0.0)] * 4
-        run._checkpoints(*run.rolling())  # a new best: its weights are kept
-        best, best_moments = weights(), moments()
-        drift()
-        assert not same(weights(), best)
-        assert fall_to([True, True, True, False]) == 0  # 75 %: within the margin of 100 %
-        assert fall_to([True, False, True, False]) == 1 and run._holding  # 50 %: back
-        assert same(weights(), best) and same(moments(), best_moments)
-        updates = run.progress.updates
-        run.recent = [(False, 0.0)] * 4  # the 2 episodes a rollout can end keep it below 70 %
-        run.step()  # holding: a rollout, no update
-        assert same(weights(), best) and run.progress.updates == updates and run._holding
-        assert fall_to([False] * 4) == 1  # still low: still holding, not a second fall-back
-        assert fall_to([True, True, True, False]) == 1 and not run._holding
-        run.step()  # back within the margin: learning goes on from the best weights
-        assert run.progress.updates == updates + 1
-    finally:
-        run.env.close()
-    for bad in (0.0, 1.0, True):
-        with pytest.raises(TrainError, match='rollback_margin'):
-            replace(settings, rollback_margin=bad)
-    for bad in (-0.1, 1.5, None):
-        with pytest.raises(TrainError, match='rollback_from'):
-            replace(settings, rollback_from=bad)
 
 
 def test_set_overrides_preset_keys_and_refuses_unknown_ones(tmp_path, capsys):

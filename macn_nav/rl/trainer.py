@@ -27,15 +27,11 @@ With ``anchor_coefficient > 0`` the trainer keeps an anchor policy, an exponenti
 average of the weights (``anchor_average``), and gives every update the anchor's logits on the
 rollout (its own recurrent state carried from rollout to rollout) for the KL penalty. The
 anchor is not part of a training state: a resumed run starts it from the resumed weights.
-
-:meth:`Trainer.snapshot` copies everything an update changes (weights, optimiser moments, the
-anchor) and :meth:`Trainer.go_back_to` restores such a copy; the environments, their episodes
-and the carried recurrent state go on untouched.
 """
 
 import copy
 from dataclasses import dataclass
-from typing import Callable, List, NamedTuple, Optional
+from typing import Callable, List, Optional
 
 from macn_nav.model.policy import MACNPolicy
 from macn_nav.rl.config import A2CConfig, RLError
@@ -60,26 +56,12 @@ class Episode:
     """Number of steps."""
 
 
-class Snapshot(NamedTuple):
-    """Deep copies of what an update changes (see :meth:`Trainer.snapshot`)."""
-
-    policy: dict
-    """The policy's ``state_dict()``."""
-
-    optimizer: dict
-    """The optimiser's ``state_dict()`` (Adam's moments and step counts)."""
-
-    anchor: Optional[dict]
-    """The anchor's ``state_dict()``; None without an anchor."""
-
-
 @dataclass(frozen=True)
 class TrainStep:
     """One collected rollout and its update."""
 
-    update: Optional[UpdateStats]
-    """The update's losses and whether it was applied; None when the rollout was only
-    collected (``step(learn=False)``)."""
+    update: UpdateStats
+    """The update's losses and whether it was applied."""
 
     episodes: List[Episode]
     """Episodes that ended while collecting the rollout."""
@@ -208,24 +190,9 @@ class Trainer:
         self.updates = int(counters.get('updates', 0))
         self.env_steps = int(counters.get('env_steps', 0))
 
-    def snapshot(self) -> Snapshot:
-        """Return copies of the weights, optimiser state and anchor, for :meth:`go_back_to`."""
-        return Snapshot(copy.deepcopy(self.policy.state_dict()),
-                        copy.deepcopy(self.optimizer.state_dict()),
-                        None if self.anchor is None else copy.deepcopy(self.anchor.state_dict()))
-
-    def go_back_to(self, snapshot: Snapshot) -> None:
-        """Restore a :meth:`snapshot` (it stays usable: the state is copied in)."""
-        self.policy.load_state_dict(snapshot.policy)
-        self.optimizer.load_state_dict(copy.deepcopy(snapshot.optimizer))
-        if self.anchor is not None and snapshot.anchor is not None:
-            self.anchor.load_state_dict(snapshot.anchor)
-
-    def step(self, learn: bool = True) -> TrainStep:
-        """Collect one rollout and, unless ``learn`` is False, update on it."""
+    def step(self) -> TrainStep:
+        """Collect one rollout and update on it."""
         rollout, episodes = self.collect()
-        if not learn:
-            return TrainStep(None, episodes, self.env_steps)
         stats = a2c_update(self.policy, self.optimizer, rollout, self.config, self.generator,
                            anchor_logits=self._anchor_logits(rollout))
         if stats.applied and self.anchor is not None:

@@ -73,14 +73,10 @@ class Progress:
     wall_time: float = 0.0
     """Seconds spent training over all sessions."""
 
-    rollbacks: int = 0
-    """Times training fell back to the best weights (``rollback_margin``)."""
-
     def counters(self) -> dict:
         """Return the integer fields (checkpoint counters)."""
         return {'episodes': self.episodes, 'env_steps': self.env_steps,
-                'updates': self.updates, 'sessions': self.sessions,
-                'rollbacks': self.rollbacks}
+                'updates': self.updates, 'sessions': self.sessions}
 
     def measures(self) -> dict:
         """Return the real-valued fields (kept in the provenance)."""
@@ -131,8 +127,6 @@ class TrainingRun:
                                optimizer=optimizer, expert=self._expert(),
                                demonstrating=lambda: self.env.demonstrating)
         self.recent = []
-        self._fallback = None  # the best window's weights (rollback_margin)
-        self._holding = False  # the fallback drives, frozen, until the window recovers
         self._read_history()
         self._set_learning_rate()
         self.progress.sessions += 1
@@ -253,9 +247,9 @@ class TrainingRun:
             self.trainer.expert = None
             self.env.demonstration_fraction = 0.0
         self._set_learning_rate()
-        result = self.trainer.step(learn=not self._holding)
+        result = self.trainer.step()
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
-        self.progress.updates += result.update is not None
+        self.progress.updates += 1
         rows = []
         for episode in result.episodes:
             ended = self.env.outcomes.pop(0)
@@ -281,13 +275,7 @@ class TrainingRun:
             self.writer.add_scalar('episode/rolling_success', success, self.progress.episodes)
             self._checkpoints(success, reward)
         write_rows(self.directory / 'episodes.csv', rows)
-        if result.update is not None:
-            self._log_update(result.update)
-        self._fall_back_while_worse()
-        self.progress.wall_time += time.monotonic() - started
-        return len(rows)
-
-    def _log_update(self, stats):
+        stats = result.update
         for name in ('total_loss', 'policy_loss', 'value_loss', 'entropy', 'grad_norm',
                      'state_prediction_loss', 'reward_prediction_loss',
                      'action_prediction_loss', 'imitation_loss', 'expert_agreement',
@@ -298,27 +286,8 @@ class TrainingRun:
         self.writer.add_scalar('update/learning_rate',
                                self.trainer.optimizer.param_groups[0]['lr'],
                                self.progress.env_steps)
-
-    def _fall_back_while_worse(self):
-        """
-        Hold the best weights while the rolling success is ``rollback_margin`` below the best.
-
-        Entering the hold restores the kept copy (a fall-back, counted); while it lasts the
-        rollouts are collected without updates, so the window refills with the best weights'
-        episodes. Learning from the copy at every dip instead (tried) lets the failures give
-        success annealing its step size back, and one such step from a sharp policy drives
-        worse than the drift it undid.
-        """
-        margin = self.settings.rollback_margin
-        if margin is None or self._fallback is None:
-            return
-        worse = self.rolling()[0] < self.progress.best_success - margin
-        if worse and not self._holding:
-            self.trainer.go_back_to(self._fallback)
-            self.progress.rollbacks += 1
-            self.writer.add_scalar('train/rollbacks', self.progress.rollbacks,
-                                   self.progress.env_steps)
-        self._holding = worse
+        self.progress.wall_time += time.monotonic() - started
+        return len(rows)
 
     def _checkpoints(self, success, reward):
         progress, settings = self.progress, self.settings
@@ -326,8 +295,6 @@ class TrainingRun:
         if warm and (success, reward) > (progress.best_success, progress.best_reward):
             progress.best_success, progress.best_reward = success, reward
             self.save_weights('best.safetensors')
-            if settings.rollback_margin is not None and success >= settings.rollback_from:
-                self._fallback = self.trainer.snapshot()
         if progress.episodes % settings.checkpoint_every == 0:
             self.save_weights('last.safetensors')
             self.save_state()

@@ -136,21 +136,6 @@ class TrainSettings:
     whose extra steps keep moving a policy that already succeeds. None (default): off; else
     in [0, 1)."""
 
-    rollback_margin: Optional[float] = None
-    """Fall back to the best weights when the rolling success drops this far below the best
-    (not in the paper; sim training's counterpart of the robot learner's gate): whenever the
-    full rolling window reaches a new best (``best.safetensors``), the weights, optimiser
-    state and anchor are copied in memory; when the rolling success falls below that best
-    minus this margin, the copy drives, unchanged, until the window is back within the margin
-    (rollouts are collected, no update is made), and learning goes on from it. The copy is
-    not part of the training state: a resumed run has none until its next best. None
-    (default): off; else in (0, 1)."""
-
-    rollback_from: float = 0.5
-    """The lowest rolling success of a best window that ``rollback_margin`` keeps to fall back
-    to: below it a run is still learning, and going back whenever the noisy rate dips would
-    undo progress the rate does not show yet (survival, a route's first half). In [0, 1]."""
-
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -193,15 +178,6 @@ class TrainSettings:
                                   or not 0.0 <= value < 1.0):
             raise TrainError(f'success_annealing_from must be null or a number in [0, 1), got '
                              f'{value!r}')
-        value = self.rollback_margin
-        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                                  or not 0.0 < value < 1.0):
-            raise TrainError(f'rollback_margin must be null or a number in (0, 1), got '
-                             f'{value!r}')
-        value = self.rollback_from
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not 0.0 <= value <= 1.0:
-            raise TrainError(f'rollback_from must be a number in [0, 1], got {value!r}')
         if self.initialisation not in INITIALISATIONS:
             raise TrainError(f'initialisation must be one of {list(INITIALISATIONS)}, got '
                              f'{self.initialisation!r}')
