@@ -57,8 +57,8 @@ def main(argv=None) -> int:
         print('| update | env steps | rolling success | learning rate | own success |')
         print('|---:|---:|---:|---:|---:|')
         for _ in range(args.updates):
-            rate = run.trainer.optimizer.param_groups[0]['lr']
             run.step()
+            rate = run.trainer.optimizer.param_groups[0]['lr']  # set by step() for its update
             scored = evaluate(copy.deepcopy(run.trainer.policy), settings.world,
                               args.episodes, seed=run.progress.updates, random_start=True,
                               action_set=run.action_set, scan_spec=run.scan_spec)
