@@ -24,7 +24,7 @@ import sys
 
 from macn_nav.cli import train
 from macn_nav.training.evaluation import evaluate
-from macn_nav.training.loop import TrainingRun
+from macn_nav.training.loop import open_run
 import torch
 
 
@@ -47,9 +47,7 @@ def main(argv=None) -> int:
         if len(training.seed) != 1:
             parser.error('give one --seed')
         settings = replace(settings, seed=training.seed[0])
-    torch.manual_seed(settings.seed)  # as macn_train's train() does
-    run = TrainingRun(settings, args.out, resume=False,
-                      command='bench/update_swings.py ' + ' '.join(argv))
+    run = open_run(settings, args.out, command='bench/update_swings.py ' + ' '.join(argv))
     rows = []
     try:
         while run.progress.env_steps < args.from_steps:

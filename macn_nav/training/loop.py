@@ -334,13 +334,19 @@ class TrainingRun:
                              f'{self.settings.variant} on {self.settings.world}')
 
 
+def open_run(settings: TrainSettings, directory: Path, resume: bool = False,
+             command: str = '') -> TrainingRun:
+    """Seed torch's global generator from ``settings.seed`` and open the run, as ``train`` does."""
+    torch.manual_seed(settings.seed)
+    return TrainingRun(settings, directory, resume, command)
+
+
 def train(settings: TrainSettings, directory: Path, resume: bool = False, command: str = '',
           progress_bar: bool = True) -> TrainingRun:
     """Train one seed into ``directory``; Ctrl-C saves a resumable state and re-raises."""
     from tqdm import tqdm
 
-    torch.manual_seed(settings.seed)
-    run = TrainingRun(settings, directory, resume, command)
+    run = open_run(settings, directory, resume, command)
     total = settings.episodes if settings.episodes is not None else settings.steps
     bar = tqdm(total=total, initial=min(total, run.progress.episodes if settings.episodes
                                         else run.progress.env_steps),
