@@ -85,7 +85,8 @@ def test_a_bad_override_or_grid_file_fails_before_any_trial(tmp_path, capsys):
 
 @pytest.mark.parametrize('name, trials', [('sweep_table1.yaml', 60), ('sweep_peers.yaml', 27),
                                           ('sweep_circuit2_peers.yaml', 6),
-                                          ('sweep_circuit2_reuse.yaml', 3)])
+                                          ('sweep_circuit2_reuse.yaml', 3),
+                                          ('sweep_levine_reuse_n64.yaml', 3)])
 def test_the_shipped_grids_are_runnable(name, trials):
     grid = load_grid(Path(__file__).parents[1] / 'params' / name)
     sweep.check_recipes(grid)
