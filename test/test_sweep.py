@@ -83,14 +83,21 @@ def test_a_bad_override_or_grid_file_fails_before_any_trial(tmp_path, capsys):
     assert not (tmp_path / 'out').exists()
 
 
-@pytest.mark.parametrize('name, trials', [('sweep_table1.yaml', 60), ('sweep_peers.yaml', 27),
-                                          ('sweep_circuit2_peers.yaml', 6),
-                                          ('sweep_circuit2_reuse.yaml', 3),
-                                          ('sweep_levine_reuse_n64.yaml', 3)])
-def test_the_shipped_grids_are_runnable(name, trials):
-    grid = load_grid(Path(__file__).parents[1] / 'params' / name)
+PARAMS = Path(__file__).parents[1] / 'params'
+"""The package's shipped presets and grids."""
+
+SHIPPED_GRID_TRIALS = {'sweep_table1.yaml': 60, 'sweep_peers.yaml': 27,
+                       'sweep_circuit2_peers.yaml': 6, 'sweep_circuit2_reuse.yaml': 3,
+                       'sweep_circuit2_reuse_n64.yaml': 3, 'sweep_levine_reuse_n64.yaml': 3}
+"""The trial count of every grid in ``params/``."""
+
+
+@pytest.mark.parametrize('path', sorted(PARAMS.glob('sweep_*.yaml')), ids=lambda path: path.name)
+def test_the_shipped_grids_are_runnable(path):
+    grid = load_grid(path)
     sweep.check_recipes(grid)
-    assert len(grid.trials()) == trials
+    assert path.name in SHIPPED_GRID_TRIALS, f'add {path.name} and its trial count above'
+    assert len(grid.trials()) == SHIPPED_GRID_TRIALS[path.name]
 
 
 def test_an_address_where_no_cluster_listens_is_refused_at_once(tmp_path, capsys):
