@@ -21,7 +21,7 @@ import time
 from typing import Tuple
 
 from macn_nav.bags import DEFAULT_TOPICS
-from macn_nav.events import EPISODE_TOPIC, EpisodeEvent, PayloadError
+from macn_nav.events import DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent, PayloadError
 from macn_nav.goal import region_to_dict
 from macn_nav.params_files import read_yaml
 from macn_nav.tasks import world_options
@@ -275,8 +275,29 @@ def activate_managed(processes, stopping, node='policy_node', timeout=120.0):
     return problem
 
 
-def run_episodes(args, processes):
-    """Count episode outcomes until ``args.episodes`` ended; returns the list of end events."""
+RECORDER_NODE = 'macn_bag_recorder'
+"""The node name of ``macn_bag record`` (:mod:`macn_nav.nodes.bag_recorder`)."""
+
+REPLAY_INPUTS = ('/scan', '/' + DECISION_TOPIC)
+"""What an open-loop replay of a recording needs from the first episode start on."""
+
+
+def recorder_subscribed(node) -> bool:
+    """Whether the recorder has subscribed to every topic in :data:`REPLAY_INPUTS`."""
+    return all(any(info.node_name == RECORDER_NODE
+                   for info in node.get_subscriptions_info_by_topic(topic))
+               for topic in REPLAY_INPUTS)
+
+
+def run_episodes(args, processes, held=(), log_dir=''):
+    """
+    Count episode outcomes until ``args.episodes`` ended; returns the list of end events.
+
+    ``held``: ``(name, argv)`` to start (into ``processes``, logging to ``log_dir``) only once
+    the recorder has subscribed to the replay's inputs: the goal checker, whose first episode
+    start would otherwise come before a recorder that joined late and so be lost to the bag
+    (the stack's topics are volatile).
+    """
     import rclpy
     from macn_nav.nodes.qos import latched_qos
     from std_msgs.msg import String
@@ -301,6 +322,9 @@ def run_episodes(args, processes):
     try:
         while len(ends) < args.episodes and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
+            if held and recorder_subscribed(node):
+                processes.extend(start(held, log_dir))
+                held = ()
             for name, process, _ in processes:
                 if process.poll() is not None:
                     raise RuntimeError(f'{name} exited with {process.returncode}')

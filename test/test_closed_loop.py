@@ -32,6 +32,8 @@ def test_bringup_runs_episodes_end_to_end_and_records_them(ros_domain, tmp_path)
                  for message in reader.messages(topics=['/macn/decision'])]
     assert decisions and {d.weights_version for d in decisions} == {'loop-test'}
     assert any(d.episode_start for d in decisions[1:]), 'memory never reset at an episode start'
+    first = next(index for index, decision in enumerate(decisions) if decision.episode_start)
+    assert decisions[first].episode == 1, 'the recording missed the first episode start'
 
     # Open loop: the same weights over the recorded scans give the recorded distributions.
     evaluation = subprocess.run(
@@ -39,7 +41,7 @@ def test_bringup_runs_episodes_end_to_end_and_records_them(ros_domain, tmp_path)
          str(checkpoint)], capture_output=True, text=True, timeout=120)
     assert evaluation.returncode == 0, evaluation.stderr
     figures = json.loads(evaluation.stdout.strip().splitlines()[-1])
-    assert figures['compared'] >= 0.3 * len(decisions), figures
+    assert figures['compared'] == len(decisions) - first, figures  # all from the first start
     assert figures['greedy_agreement'] == 1.0
     assert figures['max_probability_difference'] < 1e-5
     other = write_checkpoint(tmp_path / 'other.safetensors', version='other', seed=3)

@@ -63,10 +63,13 @@ def main(argv=None):
         return 2
     log_dir = os.path.abspath(args.record + '_logs' if args.record else 'runs/bringup_logs')
     os.makedirs(log_dir, exist_ok=True)
-    processes = start(commands, log_dir)
+    # A recording holds the goal checker back until the recorder listens, so it has every
+    # episode from its start.
+    held = [command for command in commands if args.record and command[0] == 'goal_checker']
+    processes = start([command for command in commands if command not in held], log_dir)
     code = 0
     try:
-        ends = run_episodes(args, processes)
+        ends = run_episodes(args, processes, held, log_dir)
     except (RuntimeError, KeyboardInterrupt) as error:
         print(f'error: {error}; logs in {log_dir}', file=sys.stderr)
         ends, code = [], 1
