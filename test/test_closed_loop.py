@@ -32,8 +32,9 @@ def test_bringup_runs_episodes_end_to_end_and_records_them(ros_domain, tmp_path)
                  for message in reader.messages(topics=['/macn/decision'])]
     assert decisions and {d.weights_version for d in decisions} == {'loop-test'}
     assert any(d.episode_start for d in decisions[1:]), 'memory never reset at an episode start'
+    # The policy's own boot is a start too (episode 0); the goal checker's first is episode 1.
     first = next(index for index, decision in enumerate(decisions) if decision.episode_start)
-    assert decisions[first].episode == 1, 'the recording missed the first episode start'
+    assert 1 in {d.episode for d in decisions if d.episode_start}, 'missed the first episode start'
 
     # Open loop: the same weights over the recorded scans give the recorded distributions.
     evaluation = subprocess.run(
