@@ -31,7 +31,7 @@ import tempfile
 import time
 from typing import NamedTuple
 
-from macn_nav.bringup import node_commands, run_episodes, start, stop
+from macn_nav.bringup import hold_for_recorder, node_commands, run_episodes, start, stop
 from macn_nav.checkpoint import load_training_state
 from macn_nav.finetune.store import LearnerStore
 from macn_nav.weights import default_checkpoint
@@ -91,9 +91,10 @@ def drive_stack(args, checkpoint, finetune, work_dir):
     processes += start([('policy_node', commands.pop('policy_node'))], str(log_dir))
     wait_for_line(log_dir / 'policy_node.log', 'policy ready', processes[-1][1])
     time.sleep(2.0)
-    processes += start(list(commands.items()), str(log_dir))
+    now, held = hold_for_recorder(list(commands.items()), stack.record)
+    processes += start(now, str(log_dir))
     try:
-        ends = run_episodes(stack, processes)
+        ends = run_episodes(stack, processes, held, str(log_dir))
     finally:
         stop(processes)
     if len(ends) < args.episodes:

@@ -20,7 +20,7 @@ import sys
 import time
 from typing import Tuple
 
-from macn_nav.bags import DEFAULT_TOPICS
+from macn_nav.bags import DEFAULT_TOPICS, RECORDER_NODE
 from macn_nav.events import DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent, PayloadError
 from macn_nav.goal import region_to_dict
 from macn_nav.params_files import read_yaml
@@ -275,11 +275,20 @@ def activate_managed(processes, stopping, node='policy_node', timeout=120.0):
     return problem
 
 
-RECORDER_NODE = 'macn_bag_recorder'
-"""The node name of ``macn_bag record`` (:mod:`macn_nav.nodes.bag_recorder`)."""
-
 REPLAY_INPUTS = ('/scan', '/' + DECISION_TOPIC)
 """What an open-loop replay of a recording needs from the first episode start on."""
+
+
+def hold_for_recorder(commands, recording) -> Tuple[list, list]:
+    """
+    Split ``(name, argv)`` commands into those to start now and those to hold back.
+
+    With a ``recording`` the goal checker is held: :func:`run_episodes` starts it once the
+    recorder listens, so that its first episode start reaches the bag (the stack's topics are
+    volatile: a recorder that joined late would miss it).
+    """
+    held = [command for command in commands if recording and command[0] == 'goal_checker']
+    return [command for command in commands if command not in held], held
 
 
 def recorder_subscribed(node) -> bool:
@@ -293,10 +302,9 @@ def run_episodes(args, processes, held=(), log_dir=''):
     """
     Count episode outcomes until ``args.episodes`` ended; returns the list of end events.
 
-    ``held``: ``(name, argv)`` to start (into ``processes``, logging to ``log_dir``) only once
-    the recorder has subscribed to the replay's inputs: the goal checker, whose first episode
-    start would otherwise come before a recorder that joined late and so be lost to the bag
-    (the stack's topics are volatile).
+    ``held``: ``(name, argv)`` held back by :func:`hold_for_recorder`, started (into
+    ``processes``, logging to ``log_dir``) once the recorder has subscribed to the replay's
+    inputs.
     """
     import rclpy
     from macn_nav.nodes.qos import latched_qos

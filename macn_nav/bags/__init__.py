@@ -28,8 +28,8 @@ importable from ``macn_nav.bags`` itself.
 """
 
 from macn_nav.bags.format import (
-    BagError, COMPRESSIONS, DEFAULT_TOPICS, LIBRARY, MCAP_PROFILE, METADATA_VERSION, ROS_DISTRO,
-    SCHEMA_ENCODING, SERIALIZATION_FORMAT)
+    BagError, COMPRESSIONS, DEFAULT_TOPICS, LIBRARY, MCAP_PROFILE, METADATA_VERSION,
+    RECORDER_NODE, ROS_DISTRO, SCHEMA_ENCODING, SERIALIZATION_FORMAT)
 from macn_nav.bags.interfaces import message_definition, normalize_type, type_description_hash
 from macn_nav.bags.metadata import BagMetadata, FileInfo, TopicInfo
 from macn_nav.bags.qos import playback_qos, qos_offers_from_yaml, qos_offers_to_yaml, QosOffer
@@ -45,7 +45,7 @@ __all__ = [
     'CLOCK_TOPIC', 'COMPRESSIONS', 'DEFAULT_TOPICS', 'FileInfo', 'FileScan', 'LIBRARY',
     'MCAP_PROFILE', 'message_definition', 'METADATA_VERSION', 'normalize_type', 'playback_qos',
     'qos_offers_from_yaml', 'qos_offers_to_yaml', 'QosOffer', 'replay_schedule', 'ReplayEvent',
-    'ReplayOptions', 'ReplayStats', 'rewrite_bag', 'ROS_DISTRO', 'run_replay', 'SCHEMA_ENCODING',
-    'SERIALIZATION_FORMAT', 'TopicInfo', 'topic_info_for', 'type_description_hash',
-    'WriterOptions',
+    'RECORDER_NODE', 'ReplayOptions', 'ReplayStats', 'rewrite_bag', 'ROS_DISTRO', 'run_replay',
+    'SCHEMA_ENCODING', 'SERIALIZATION_FORMAT', 'TopicInfo', 'topic_info_for',
+    'type_description_hash', 'WriterOptions',
 ]

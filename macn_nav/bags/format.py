@@ -7,6 +7,9 @@ DEFAULT_TOPICS = ('/scan', '/cmd_vel', '/odom', '/clock') + tuple(
     '/' + name for name in (DECISION_TOPIC, EPISODE_TOPIC, WEIGHTS_TOPIC))
 """What ``macn_bag record`` records when no topic is named: every topic macn_nav uses."""
 
+RECORDER_NODE = 'macn_bag_recorder'
+"""The node name of ``macn_bag record`` (:mod:`macn_nav.nodes.bag_recorder`)."""
+
 METADATA_VERSION = 8
 """rosbag2 metadata version we write (Jazzy): per-file info, type hashes, ros_distro."""
 

@@ -20,7 +20,7 @@ import json
 import os
 import sys
 
-from macn_nav.bringup import node_commands, run_episodes, start, stop
+from macn_nav.bringup import hold_for_recorder, node_commands, run_episodes, start, stop
 from macn_nav.cli import add_world_arguments
 from sim_bridge.geometry import SimError
 
@@ -63,10 +63,8 @@ def main(argv=None):
         return 2
     log_dir = os.path.abspath(args.record + '_logs' if args.record else 'runs/bringup_logs')
     os.makedirs(log_dir, exist_ok=True)
-    # A recording holds the goal checker back until the recorder listens, so it has every
-    # episode from its start.
-    held = [command for command in commands if args.record and command[0] == 'goal_checker']
-    processes = start([command for command in commands if command not in held], log_dir)
+    now, held = hold_for_recorder(commands, args.record)
+    processes = start(now, log_dir)
     code = 0
     try:
         ends = run_episodes(args, processes, held, log_dir)

@@ -15,7 +15,8 @@ import sys
 from typing import List, Optional, Sequence
 
 from macn_nav.bags import (
-    BagError, BagWriter, DEFAULT_TOPICS, normalize_type, QosOffer, topic_info_for, WriterOptions)
+    BagError, BagWriter, DEFAULT_TOPICS, normalize_type, QosOffer, RECORDER_NODE, topic_info_for,
+    WriterOptions)
 from macn_nav.nodes.qos import DECISION_DEPTH
 from macn_nav.nodes.runner import flagging_signals, spin_until_stopped
 import rclpy
@@ -109,7 +110,7 @@ class BagRecorder(Node):
     """Subscribes to the chosen topics as they appear and writes what arrives."""
 
     def __init__(self, config: RecordConfig, writer: Optional[BagWriter] = None):
-        super().__init__('macn_bag_recorder')
+        super().__init__(RECORDER_NODE)
         self.config = config
         self.writer = writer or BagWriter(config.output, config.writer)
         self.wanted = {name if name.startswith('/') else f'/{name}' for name in config.topics}
