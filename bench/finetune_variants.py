@@ -7,7 +7,7 @@ same world, robot, episode count and learner settings for all (``--in-process`` 
 learner core without ROS, one simulated robot; ``--through-nodes`` runs the ROS stack instead,
 much slower). The runs go ``--jobs`` at a time, each its own process, and each run's JSON line
 is kept in ``--out`` (``LABEL_seedS.json``; a run whose file exists is not played again, so an
-interrupted ablation resumes).
+interrupted ablation resumes; one written with other settings is refused).
 
 Written: per variant, mean ± std across seeds of the goals over all episodes and over the last
 10, frozen and fine-tuned, how many seeds kept every window within one episode of frozen, and
@@ -29,6 +29,7 @@ import subprocess
 import sys
 
 from finetune_gap import ROLLING, rolling
+from macn_nav.atomic import write_atomically
 from macn_nav.training.summary import mean_std
 import numpy as np
 
@@ -62,11 +63,22 @@ def parse_variant(text):
     return label, checkpoint
 
 
+def run_settings(args, checkpoint, seed) -> dict:
+    """Return the fields of finetune_gap's JSON line that a run's result depends on."""
+    return {'world': args.world, 'checkpoint': str(Path(checkpoint).resolve()), 'seed': seed,
+            'episodes': args.episodes, 'randomization': args.randomization,
+            'in_process': not args.through_nodes, 'learner_params': args.learner_param}
+
+
 def play(args, label, checkpoint, seed):
     """Run one frozen + fine-tuned pair; return its JSON summary (kept in ``--out``)."""
     path = args.out / f'{label}_seed{seed}.json'
-    if path.exists():
-        return json.loads(path.read_text())
+    settings = run_settings(args, checkpoint, seed)
+    if path.exists():  # finished by an earlier run of this ablation: read back, if alike
+        result = json.loads(path.read_text())
+        if {name: result.get(name) for name in settings} != settings:
+            raise SystemExit(f'{path} was written with other settings; choose another --out')
+        return result
     command = [sys.executable, str(GAP_SCRIPT), '--checkpoint', checkpoint,
                '--episodes', str(args.episodes), '--seed', str(seed), '--world', args.world,
                '--randomization', args.randomization]
@@ -80,7 +92,7 @@ def play(args, label, checkpoint, seed):
     if finished.returncode != 0 or not lines:
         raise SystemExit(f'{label} seed {seed} failed ({finished.returncode}); see {log}')
     result = json.loads(lines[-1])
-    path.write_text(json.dumps(result) + '\n')
+    write_atomically(path, json.dumps(result) + '\n')
     return result
 
 
