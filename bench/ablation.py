@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 import sys
 import time
+from typing import Optional
 
 from macn_nav.checkpoint import load_checkpoint
 from macn_nav.model.config import Variant
@@ -41,23 +42,28 @@ PAPER_TABLE_I = {  # average reward over 500 episodes after 4,000 training episo
 
 
 def train_and_score(world, overrides: dict, directory: Path, command: str, eval_episodes: int,
-                    seed: int):
+                    seed: int, map_options: Optional[dict] = None):
     """
     Train the world's preset with ``overrides`` into ``directory``, then score its last weights.
+
+    ``map_options``: a map world's ``start`` and ``goal``, for training and the evaluation.
 
     :returns: ``(run, rows of episodes.csv, wall seconds, sampled summary, greedy summary)``.
     """
     preset = default_preset(world)
     settings = load_preset(preset) if preset is not None else TrainSettings(world=world)
-    settings = TrainSettings.from_dict({**settings.to_dict(), **overrides})
+    settings = TrainSettings.from_dict(
+        {**settings.to_dict(), 'world': world, **overrides, **(map_options or {})})
     started = time.monotonic()
     run = train(settings, directory, command=command, progress_bar=False)
     wall = time.monotonic() - started
     with (directory / 'episodes.csv').open(newline='') as handle:
         rows = list(csv.DictReader(handle))
     policy, _ = load_checkpoint(directory / 'last.safetensors')
-    return (run, rows, wall, evaluate(policy, world, eval_episodes, seed=seed),
-            evaluate(policy, world, eval_episodes, seed=seed, greedy=True))
+    return (run, rows, wall,
+            evaluate(policy, world, eval_episodes, seed=seed, map_options=map_options),
+            evaluate(policy, world, eval_episodes, seed=seed, greedy=True,
+                     map_options=map_options))
 
 
 def run_cell(world, variant, seed, episodes, eval_episodes, tail, out: Path,

@@ -6,7 +6,8 @@ simulator) for ``--steps`` environment steps per seed, on the env settings of th
 ``macn_train`` preset unless a flag says otherwise: its start distribution (random starts from
 the start region, ``--route-start-fraction`` of them on the route,
 ``--reverse-start-fraction`` turned round and ``--free-start-fraction`` anywhere free, or
-``--fixed-start``), its ``--collision-reward``, ``--step-reward``
+``--fixed-start``; a map world, ``--world map:<yaml> --start X Y YAW --goal X Y R``, starts
+every episode at its start, as ``macn_train`` does), its ``--collision-reward``, ``--step-reward``
 and its ``--reward-scale``; curriculum episodes are left out of the rolling success as in
 ``macn_train``. Then each is scored from the world's fixed start
 (``--eval-episodes``, sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar``
@@ -34,6 +35,9 @@ from ablation import report, success_cells  # noqa: I100
 from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
 from macn_nav.atomic import write_atomically
+from macn_nav.cli import add_world_arguments
+from macn_nav.goal import GoalError
+from macn_nav.tasks import world_label, world_options
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.evaluation import summarise
 from macn_nav.training.settings import default_preset, load_preset, TrainSettings
@@ -41,6 +45,7 @@ from macn_nav.training.starts import START_SHARES, StartCurriculum
 from macn_nav.training.summary import episodes_to, evaluation_figures, mean_std
 import numpy as np
 from sim_bridge.env import ScarabNavEnv
+from sim_bridge.geometry import SimError
 from sim_bridge.worlds import get_world
 import torch
 
@@ -121,14 +126,15 @@ def build_peer(name, venv, seed):
     return RecurrentPPO('MlpLstmPolicy', venv, seed=seed, device='cpu')
 
 
-def score_peer(model, world, episodes, seed, deterministic) -> dict:
+def score_peer(model, world, episodes, seed, deterministic, map_options=None) -> dict:
     """
     ``macn_eval``'s summary from the fixed start; a recurrent peer carries its state.
 
     On circuit2 the summary splits the success rate by the bookshelf (``success_rate_blocked``,
-    ``success_rate_open``), as ``macn_eval``'s does.
+    ``success_rate_open``), as ``macn_eval``'s does; ``map_options``: a map world's ``start``
+    and ``goal``.
     """
-    env = ScarabNavEnv(world)
+    env = ScarabNavEnv(world, world_options=map_options)
     results = []
     for episode in range(episodes):
         observation, _ = env.reset(seed=seed + episode)
@@ -148,11 +154,11 @@ def score_peer(model, world, episodes, seed, deterministic) -> dict:
     return summarise(results, world, deterministic, seed)
 
 
-def eval_figures(model, world, episodes, seed) -> dict:
+def eval_figures(model, world, episodes, seed, map_options=None) -> dict:
     """Return the cell's evaluation: ``eval_success_<mode>`` and, on circuit2, ``_<route>``."""
     figures = {}
     for mode, deterministic in (('sampled', False), ('greedy', True)):
-        scored = score_peer(model, world, episodes, seed, deterministic)
+        scored = score_peer(model, world, episodes, seed, deterministic, map_options)
         figures.update(evaluation_figures(mode, scored, 'eval_success'))
     return figures
 
@@ -169,7 +175,8 @@ def finished_cell(directory: Path, args):
         return None
     cell = json.loads(path.read_text())
     # Cells written before reversed and free starts, or the step reward, existed had none / +1.
-    recorded = {**dict.fromkeys(START_SHARES, 0.0), 'step_reward': 1.0,
+    # Cells written before map worlds were supported had no map options.
+    recorded = {**dict.fromkeys(START_SHARES, 0.0), 'step_reward': 1.0, 'map_options': {},
                 **cell.get('settings', {})}
     if recorded != cell_settings(args):
         raise SystemExit(f'{path} was written with other settings ({cell.get("settings")}); '
@@ -183,7 +190,8 @@ def cell_settings(args) -> dict:
     return {'steps': args.steps, 'num_envs': args.num_envs, 'fixed_start': args.fixed_start,
             **{name: getattr(args, name) for name in START_SHARES},
             'collision_reward': args.collision_reward, 'step_reward': args.step_reward,
-            'reward_scale': args.reward_scale, 'eval_episodes': args.eval_episodes}
+            'reward_scale': args.reward_scale, 'eval_episodes': args.eval_episodes,
+            'map_options': args.map_options}
 
 
 def keep_cell(directory: Path, cell: dict, args) -> dict:
@@ -197,19 +205,19 @@ def run_peer(name, world, seed, args) -> dict:
     """Train and score one peer for one seed (or read back the figures of a finished one)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    directory = args.out / world / name / f'seed_{seed}'
+    directory = args.out / world_label(world) / name / f'seed_{seed}'
     done = finished_cell(directory, args)
     if done is not None:
         return done
 
-    starts = StartCurriculum.from_settings(get_world(world), args)
+    starts = StartCurriculum.from_settings(get_world(world, **args.map_options), args)
     log = EpisodeLog(all_route_starts=starts.every_episode)
 
     def make_env(index):
         return lambda: Logged(
             ScarabNavEnv(world, random_start=not args.fixed_start,
                          collision_reward=args.collision_reward,
-                         step_reward=args.step_reward),
+                         step_reward=args.step_reward, world_options=args.map_options),
             log, args.reward_scale, starts, seed + 1000 * index)
     venv = DummyVecEnv([make_env(index) for index in range(args.num_envs)])
     venv.seed(seed)
@@ -222,7 +230,7 @@ def run_peer(name, world, seed, args) -> dict:
             'episodes': len(log.rows), 'steps_per_s': log.env_steps / wall,
             'episodes_to_90': episodes_to(log.rows),
             'final_rolling_success': float(log.rows[-1]['rolling_success']) if log.rows else 0.0,
-            **eval_figures(model, world, args.eval_episodes, seed),
+            **eval_figures(model, world, args.eval_episodes, seed, args.map_options),
             'csv': str(directory / 'episodes.csv')}
     venv.close()
     return keep_cell(directory, cell, args)
@@ -230,14 +238,15 @@ def run_peer(name, world, seed, args) -> dict:
 
 def run_macn(world, seed, args) -> dict:
     """Our ``ma_ac_ar`` preset on the same step budget, scored with ``macn_eval``."""
-    directory = args.out / world / 'macn_ma_ac_ar' / f'seed_{seed}'
+    directory = args.out / world_label(world) / 'macn_ma_ac_ar' / f'seed_{seed}'
     done = finished_cell(directory, args)
     if done is not None:
         return done
     run, rows, wall, sampled, greedy = train_and_score(
         world, {'seed': seed, 'steps': args.steps, 'episodes': None, 'num_envs': args.num_envs,
                 **env_settings(args)},
-        directory, f'bench/peers.py {world} macn {seed}', args.eval_episodes, seed)
+        directory, f'bench/peers.py {world} macn {seed}', args.eval_episodes, seed,
+        args.map_options)
     return keep_cell(directory, {
         'peer': 'macn_ma_ac_ar', 'world': world, 'seed': seed,
         'env_steps': run.progress.env_steps, 'episodes': run.progress.episodes,
@@ -301,8 +310,7 @@ def resolve_env_settings(args) -> None:
 def main(argv=None) -> int:
     """Train every peer for every seed, write the table and curves, print the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    parser.add_argument('--world', default='circuit',
-                        choices=['circuit', 'circuit2', 'levine_world'])
+    add_world_arguments(parser)
     parser.add_argument('--peers', nargs='+', default=list(PEERS), choices=PEERS)
     parser.add_argument('--with-macn', action='store_true',
                         help='also train our ma_ac_ar preset on the same budget')
@@ -329,6 +337,11 @@ def main(argv=None) -> int:
     parser.add_argument('--eval-episodes', type=int, default=50)
     parser.add_argument('--out', type=Path, default=Path('runs/peers'))
     args = parser.parse_args(argv)
+    args.map_options = world_options(args)
+    try:
+        get_world(args.world, **args.map_options)
+    except (SimError, GoalError) as error:
+        parser.error(str(error))
     resolve_env_settings(args)
     try:
         import sb3_contrib  # noqa: F401
@@ -348,7 +361,7 @@ def main(argv=None) -> int:
             print(json.dumps(cells[-1]), file=sys.stderr)
     names = list(dict.fromkeys(cell['peer'] for cell in cells))
     plot_learning_curves([[cell['csv'] for cell in cells if cell['peer'] == name]
-                          for name in names], args.out / f'curves_{args.world}.png',
+                          for name in names], args.out / f'curves_{world_label(args.world)}.png',
                          f'{args.world}: {args.steps} env steps, seeds {args.seeds}',
                          labels=names)
     markdown = table(cells, args)

@@ -12,7 +12,8 @@ across seeds, against episodes and env steps) to ``--curves``, and as the last l
 object with every run.
 
 Example: ``python bench/summarize_runs.py --world circuit --eval-episodes 100 --curves c.png
-recipe=runs/c/seed_0,runs/c/seed_1 ppo=runs/peers/circuit/ppo/seed_0``.
+recipe=runs/c/seed_0,runs/c/seed_1 ppo=runs/peers/circuit/ppo/seed_0``; a map world takes
+``--world map:<yaml> --start X Y YAW --goal X Y R`` as ``macn_train`` does.
 """
 
 import argparse
@@ -20,6 +21,8 @@ import json
 from pathlib import Path
 import sys
 
+from macn_nav.cli import add_world_arguments
+from macn_nav.tasks import world_options
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.summary import mean_std, run_summary
 
@@ -51,7 +54,7 @@ def main(argv=None) -> int:
     """Summarise the groups; print the table and the JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('groups', nargs='+', metavar='LABEL=DIR[,DIR...]')
-    parser.add_argument('--world', default='circuit')
+    add_world_arguments(parser)
     parser.add_argument('--eval-episodes', type=int, default=0)
     parser.add_argument('--curves', type=Path, help='PNG of the learning curves')
     args = parser.parse_args(argv)
@@ -63,7 +66,8 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             return 2
         groups[label] = [Path(path) for path in paths.split(',')]
-    summary = {label: [run_summary(path, args.world, args.eval_episodes) for path in paths]
+    summary = {label: [run_summary(path, args.world, args.eval_episodes,
+                                   map_options=world_options(args)) for path in paths]
                for label, paths in groups.items()}
     blocked = args.world == 'circuit2'
     header = HEADER + (BLOCKED_HEADER if blocked else '')

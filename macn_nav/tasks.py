@@ -13,6 +13,7 @@ metres, yaw counter-clockwise in radians. A route or path is read as a :class:`P
 
 from dataclasses import dataclass
 import math
+from pathlib import PurePath
 from typing import Dict, Optional, Tuple
 
 from macn_nav.goal import as_region, CircleRegion, GoalError, GoalRegion
@@ -192,6 +193,19 @@ def world_goal(name: str) -> GoalRegion:
         raise GoalError(f'unknown world {name!r}; choose one of {sorted(TASKS)} or '
                         f"'{MAP_PREFIX}<path to map yaml>'")
     return TASKS[name].goal
+
+
+def world_label(name: str) -> str:
+    """
+    Return world ``name`` as one file-name component, for run directories and figures.
+
+    A named world is its own label; ``map:<dir>/<stem>.yaml`` becomes ``map_<dir>_<stem>``
+    (map_server YAMLs are often all called ``map.yaml``, so the folder names the map).
+    """
+    if isinstance(name, str) and name.startswith(MAP_PREFIX):
+        path = PurePath(name[len(MAP_PREFIX):])
+        return '_'.join(part for part in ('map', path.parent.name, path.stem) if part)
+    return name
 
 
 def world_options(source) -> dict:

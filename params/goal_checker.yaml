@@ -8,6 +8,7 @@ goal_checker:
     goal.y: 0.0              # m, [-1e4, 1e4]
     goal.radius: 0.5         # m, [0.01, 100]
     collision_range: 0.18    # m, nearest reading that counts as a collision, [0, 2]; 0: off
+    bumper_topic: bumper     # std_msgs/Bool contact sensor, True: a collision; '': none
     max_steps: 500           # control steps before a timeout (paper: 500), [1, 1e6]
     step_rate: 10.0          # Hz of ROS time, [1, 100]
     auto_start: false        # true in simulation: start, and restart after every end

@@ -18,6 +18,12 @@ with one line saying why.
 ``~/reset`` (``std_srvs/Trigger``) starts a new episode: a new start pose (fixed or random) and,
 in circuit2, a new draw of the bookshelf. After a collision or reaching the goal the robot stays
 where it is until the next reset (the goal checker decides about episodes, not the simulator).
+
+``bumper`` (``std_msgs/Bool``, reliable), with every scan: True from the step on which the
+simulated body touched an obstacle or came closer than ``collision_range`` on a true range,
+until the next reset, as a real base's bumper reports a contact. The goal checker ends the
+episode on it, so a crash that the noisy scan does not show is still a collision (the scan
+alone would leave the stopped robot to time out, its steps rewarded as if alive).
 """
 
 import math
@@ -39,6 +45,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import LaserScan
 from sim_bridge.episodes import EpisodeBatch
 from sim_bridge.randomization import PRESETS
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 SIM_EPOCH_NS = 1_000_000_000
@@ -102,6 +109,8 @@ class SimBridge(Node):
 
         self.scans = self.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
         self.odometry = self.create_publisher(Odometry, 'odom', 10)
+        self.bumper = self.create_publisher(Bool, 'bumper', 10)
+        self.in_contact = False
         self.clock = self.create_publisher(ClockMessage, '/clock', 10) if self.publish_clock \
             else None
         self.create_subscription(command_type(stamped), 'cmd_vel', self.on_command,
@@ -144,6 +153,7 @@ class SimBridge(Node):
     def reset_episode(self):
         _, info = self.batch.reset_one(0)
         self.command, self.command_ns = (0.0, 0.0), None
+        self.in_contact = False
         self.episode += 1
         # The reset takes one control period of simulated time: every scan gets its own stamp,
         # which the learner and the open-loop evaluation pair decisions by.
@@ -159,6 +169,7 @@ class SimBridge(Node):
         if self.batch.running[0]:
             _, _, _, _, infos = self.batch.step_commands(np.array([command]))
             ranges, pose = infos[0]['ranges'], infos[0]['pose']
+            self.in_contact = infos[0]['outcome'] == 'collision'
         else:  # the episode ended in a collision or at the goal: the robot stands still
             ranges, pose, command = self.last_ranges, self.last_pose, (0.0, 0.0)
         self.publish(ranges, pose, command)
@@ -166,8 +177,6 @@ class SimBridge(Node):
     def publish(self, ranges, pose, command):
         self.last_ranges, self.last_pose = ranges, pose
         stamp = self.stamp()
-        if self.clock is not None:
-            self.clock.publish(ClockMessage(clock=stamp))
         scan = LaserScan()
         scan.header.stamp, scan.header.frame_id = stamp, self.frame_id
         scan.angle_min = self.spec.angle_min
@@ -177,6 +186,7 @@ class SimBridge(Node):
         scan.range_min, scan.range_max = self.spec.range_min, self.spec.range_max
         scan.ranges = np.asarray(ranges, dtype=np.float32).tolist()
         self.scans.publish(scan)
+        self.bumper.publish(Bool(data=self.in_contact))
         odometry = Odometry()
         odometry.header.stamp, odometry.header.frame_id = stamp, self.odom_frame
         odometry.child_frame_id = self.base_frame
@@ -186,6 +196,11 @@ class SimBridge(Node):
         odometry.pose.pose.orientation.w = math.cos(0.5 * float(pose[2]))
         odometry.twist.twist.linear.x, odometry.twist.twist.angular.z = command
         self.odometry.publish(odometry)
+        # The sensors of time t go out before the clock reaches t: a node's timer that fires at
+        # t (the policy's control step, the goal checker's) finds them already delivered, and
+        # decides on this step's scan rather than the previous one.
+        if self.clock is not None:
+            self.clock.publish(ClockMessage(clock=stamp))
 
     def on_shutdown(self):
         """Release the pybullet client."""

@@ -3,7 +3,7 @@
 import math
 
 from macn_nav.goal import CircleRegion, goal_reached, GoalError, RectRegion
-from macn_nav.tasks import Polyline, StartRegion, TASKS, world_goal
+from macn_nav.tasks import Polyline, StartRegion, TASKS, world_goal, world_label
 import numpy as np
 import pytest
 from sim_bridge.worlds import get_world, WORLDS
@@ -86,6 +86,17 @@ def test_an_unknown_world_is_refused_with_the_choices():
 # An L of a 3 m and a 4 m segment, and a 3-4-5 diagonal.
 L_ROUTE = Polyline(((0.0, 0.0), (3.0, 0.0), (3.0, 4.0)))
 DIAGONAL = Polyline(((1.0, 1.0), (4.0, 5.0)))
+
+
+@pytest.mark.parametrize('name, label', [
+    ('circuit2', 'circuit2'),
+    ('map:../shared/data/maps/turtlebot3_navigation2/map.yaml', 'map_turtlebot3_navigation2_map'),
+    ('map:/tmp/lab/office.yaml', 'map_lab_office'),
+    ('map:office.yaml', 'map_office'),
+])
+def test_a_world_label_is_one_file_name_that_names_the_map(name, label):
+    assert world_label(name) == label
+    assert '/' not in world_label(name) and ':' not in world_label(name)
 
 
 def test_a_polyline_sums_its_segments_in_order():

@@ -136,6 +136,35 @@ def test_old_latched_events_and_late_decisions_are_ignored():
                               'decision after the episode ended': 1}
 
 
+@pytest.mark.parametrize('decision_first', [True, False])
+def test_a_decision_on_the_scan_that_ended_the_episode_is_not_one_of_its_steps(decision_first):
+    """The end at the scan of step 3: the action chosen on it never drove; step 2's crashed."""
+    source = assembler()
+    for step in range(3):
+        source.add_scan(stamp(step), scan_input(step))
+        source.add_decision(decision(step))
+    source.add_scan(stamp(3), scan_input(3))
+    calls = [lambda: source.add_decision(decision(3)),
+             lambda: source.add_event(event('collision', 3))]
+    for call in calls if decision_first else calls[::-1]:
+        call()
+    episode = source.close()[0]
+    assert episode.actions.tolist() == [0, 1, 2]
+    assert episode.rewards.tolist() == [1.0, 1.0, -100.0]
+    np.testing.assert_array_equal(episode.final_scan, scan_input(3))
+    assert source.ignored == {'decision after the episode ended': 1}
+
+
+def test_an_end_on_the_first_decisions_scan_leaves_no_episode_to_learn():
+    source = assembler()
+    source.add_scan(stamp(0), scan_input(0))
+    source.add_decision(decision(0))
+    source.add_event(event('collision', 0))
+    assert source.close() == []
+    assert source.ignored == {'decision after the episode ended': 1,
+                              'collision before the first decision took effect': 1}
+
+
 def test_rollouts_cover_the_episode_and_end_it_once():
     episode = run_episode(assembler(), 10)[0]
     rollouts = list(episode_rollouts(episode, 4))

@@ -10,7 +10,7 @@ from macn_nav.scan import ScanSpec
 from nav_msgs.msg import Odometry
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 from test_sim_maps import write_room_map  # noqa: I100 - test helper
@@ -66,6 +66,8 @@ def test_collision_ends_the_episode_and_auto_start_resets_the_world(launch, ros_
                       'auto_start:=true', '-p', 'reset_service:=/sim_bridge/reset'],
            name='goal_checker', ready_line='goal checker ready')
     events = latched_events(ros_node)
+    bumper = []
+    ros_node.node.create_subscription(Bool, 'bumper', lambda m: bumper.append(m.data), 10)
     commands = ros_node.node.create_publisher(Twist, 'cmd_vel', 1)
     ram = Twist()
     ram.linear.x = 0.5
@@ -81,6 +83,63 @@ def test_collision_ends_the_episode_and_auto_start_resets_the_world(launch, ros_
     def restarted():
         return any(e.event == 'start' and e.episode == collision.episode + 1 for e in events)
     assert ros_node.spin_until(restarted, timeout=20.0), [e.event for e in events]
+    # The simulator's contact went out on the bumper, and the reset cleared it.
+    assert ros_node.spin_until(lambda: True in bumper and bumper[-1] is False, timeout=20.0)
+    assert bumper.index(True) > bumper.index(False)
+
+
+def test_ends_count_only_on_evidence_from_after_the_start(launch, ros_node):
+    """A contact once the bumper read clear, the goal once a pose outside it came, per episode."""
+    checker = launch(CHECKER + ['-p', 'pose_source:=pose', '-p', 'collision_range:=0.0',
+                                '-p', 'max_steps:=100000', '-p', 'goal.x:=0.0', '-p',
+                                'goal.y:=0.0', '-p', 'goal.radius:=0.5'],
+                     name='goal_checker', ready_line='goal checker ready')
+    events = latched_events(ros_node)
+    start = ros_node.node.create_client(Trigger, '/goal_checker/start_episode')
+    assert start.wait_for_service(timeout_sec=10.0)
+    bumper = ros_node.node.create_publisher(Bool, 'bumper', 10)
+    assert ros_node.spin_until(lambda: bumper.get_subscription_count() >= 1, timeout=20.0)
+    future = start.call_async(start.srv_type.Request())
+    assert ros_node.spin_until(future.done, timeout=10.0) and future.result().success
+    # A contact left over from before the start (never read clear since): not this episode's.
+    stale = 0
+
+    def sent_stale():
+        nonlocal stale
+        bumper.publish(Bool(data=True))
+        stale += 1
+        return stale >= 20
+    assert ros_node.spin_until(sent_stale, timeout=20.0)
+    ros_node.spin_for(0.5)  # several control steps at 10 Hz with the stale contact held
+    assert [e.event for e in events] == ['start'], checker.log()
+    bumper.publish(Bool(data=False))
+
+    def crashed():
+        bumper.publish(Bool(data=True))
+        return any(e.event == 'collision' for e in events)
+    assert ros_node.spin_until(crashed, timeout=20.0), checker.log()
+    assert [e.event for e in events] == ['start', 'collision']
+
+    # The previous episode's pose in the goal, arriving after the start: not this episode's.
+    poses = ros_node.node.create_publisher(PoseStamped, 'pose', 10)
+    assert ros_node.spin_until(lambda: poses.get_subscription_count() >= 1, timeout=20.0)
+
+    def publish_pose(x):
+        pose = PoseStamped()
+        pose.pose.position.x, pose.pose.orientation.w = x, 1.0
+        poses.publish(pose)
+    future = start.call_async(start.srv_type.Request())
+    assert ros_node.spin_until(future.done, timeout=10.0) and future.result().success
+    for _ in range(20):
+        publish_pose(0.0)
+        ros_node.spin_for(0.025)
+    assert [e.event for e in events] == ['start', 'collision', 'start'], checker.log()
+    publish_pose(3.0)
+
+    def arrived():
+        publish_pose(0.0)
+        return any(e.event == 'goal' for e in events)
+    assert ros_node.spin_until(arrived, timeout=20.0), checker.log()
 
 
 def test_goal_and_timeout_from_motion_capture_poses(launch, ros_node):
@@ -102,6 +161,7 @@ def test_goal_and_timeout_from_motion_capture_poses(launch, ros_node):
     def run_episode(x, y, outcome):
         future = start.call_async(start.srv_type.Request())
         assert ros_node.spin_until(future.done, timeout=10.0) and future.result().success
+        publish_pose(0.0, 0.0)  # the robot placed at the start, outside the goal
 
         def ended():
             publish_pose(x, y)

@@ -9,6 +9,12 @@ per policy episode, in step order, and closes it with the goal checker's end eve
 step), mixed weights versions or a version the learner did not publish is never trained on; its
 outcome still counts for the gate when its version is known. :func:`episode_rollouts` cuts an
 episode into the update's ``T``-step rollouts.
+
+An episode's steps are the decisions on scans stamped strictly before its end event: the goal
+checker ends an episode at its control step at time ``t`` on the scan of ``t`` (the simulator
+sends a step's sensors before its clock reaches it), so a decision on that scan never drove the
+robot in the episode, and the end's reward belongs to the decision before it, whose action led
+there, as in simulation.
 """
 
 from collections import OrderedDict
@@ -140,7 +146,7 @@ class TransitionAssembler:
             self._ignore('decision outside a started episode')
             return finished
         if episode.end is not None:
-            if _nanoseconds(decision.scan_stamp) > _nanoseconds(episode.end.stamp):
+            if _nanoseconds(decision.scan_stamp) >= _nanoseconds(episode.end.stamp):
                 self._ignore('decision after the episode ended')
                 return finished
         if decision.step != len(episode.decisions):
@@ -185,6 +191,15 @@ class TransitionAssembler:
         if episode.end is None:
             self._ignore('episode without an end event')
             return []
+        end = _nanoseconds(episode.end.stamp)
+        # Decisions that arrived before the end event but were made on the end's scan or later.
+        kept = sum(_nanoseconds(d.scan_stamp) < end for d in episode.decisions)
+        for _ in range(len(episode.decisions) - kept):
+            self._ignore('decision after the episode ended')
+        del episode.decisions[kept:], episode.inputs[kept:]
+        if not episode.decisions:
+            self._ignore(f'{episode.end.event} before the first decision took effect')
+            return []
         problem = episode.problem
         missing = sum(model_input is None for model_input in episode.inputs)
         if problem is None and missing:
@@ -195,8 +210,7 @@ class TransitionAssembler:
         scans = np.stack([x if x is not None else np.zeros(beams, np.float32)
                           for x in episode.inputs]).astype(np.float32)
         last = _nanoseconds(episode.decisions[-1].scan_stamp)
-        after = [x for stamp, x in self._scans.items()
-                 if last < _nanoseconds(stamp) <= _nanoseconds(episode.end.stamp)]
+        after = [x for stamp, x in self._scans.items() if last < _nanoseconds(stamp) <= end]
         length = len(episode.decisions)
         return [EpisodeData(
             version=episode.version, outcome=episode.end.event, scans=scans,

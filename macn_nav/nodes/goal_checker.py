@@ -4,7 +4,8 @@
 The pose (motion capture ``geometry_msgs/PoseStamped`` or ``nav_msgs/Odometry``) is used only to
 decide whether the goal region is reached; it never reaches the policy. Each control step (a
 timer at ``step_rate`` on ROS time, so sim time under ``use_sim_time``) it checks, in this
-order: collision (nearest scan reading below ``collision_range``), goal
+order: collision (nearest scan reading below ``collision_range``, or a contact on
+``bumper_topic``), goal
 (:func:`macn_nav.goal.goal_reached`), timeout (``max_steps`` steps), and publishes an
 :class:`~macn_nav.events.EpisodeEvent` on ``macn/episode``. The goal region comes from the
 ``goal.*`` parameters, or from a world's task (:func:`macn_nav.tasks.world_goal`: a built-in
@@ -14,6 +15,15 @@ A new episode starts when ``~/start_episode`` (``std_srvs/Trigger``) is called, 
 after placing the robot, or by itself when ``auto_start`` is set: then it first waits for a
 publisher on ``driver_topic`` and calls ``reset_service`` (the simulator's reset) when one is
 named.
+
+Each end counts only on evidence of this episode: a collision once a scan has read clear
+(nearest reading at least ``collision_range``) since the start, a contact once the bumper
+(``std_msgs/Bool``, True while the body touches something; ``sim_bridge`` publishes the
+simulator's contact) has read False since the start, the goal once a pose outside the goal
+region has come since the start. A topic's messages arrive in order, so the previous episode's
+last scans, poses and contacts, still in flight when the reset answers, cannot end the new
+episode: its first clear reading comes after them. A robot without a bumper never publishes
+one, and the scan alone decides.
 """
 
 import math
@@ -33,7 +43,7 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 POSE_SOURCES = ('odometry', 'pose')
@@ -65,6 +75,9 @@ class GoalChecker(Node):
         self.collision_range = declare_float(
             self, 'collision_range', ScarabConfig().collision_range, 0.0, 2.0,
             'Nearest scan reading in metres that counts as a collision (0 disables)')
+        bumper_topic = declare_text(self, 'bumper_topic', 'bumper',
+                                    'std_msgs/Bool contact sensor: True ends the episode in a '
+                                    'collision whatever the scan shows; empty: none')
         self.max_steps = declare_int(self, 'max_steps', 500, 1, 1000000,
                                      'Control steps before an episode times out (paper: 500)')
         step_rate = declare_float(self, 'step_rate', 10.0, 1.0, 100.0,
@@ -87,6 +100,8 @@ class GoalChecker(Node):
             self.create_subscription(PoseStamped, 'pose', self.on_pose, 10)
         self.create_subscription(PoseStamped, 'goal_pose', self.on_goal_pose, 10)
         self.create_subscription(LaserScan, 'scan', self.on_scan, qos_profile_sensor_data)
+        if bumper_topic:
+            self.create_subscription(Bool, bumper_topic, self.on_bumper, 10)
         self.create_service(Trigger, '~/start_episode', self.on_start_request)
         self.reset_client = (self.create_client(Trigger, self.reset_service)
                              if self.reset_service else None)
@@ -94,6 +109,7 @@ class GoalChecker(Node):
 
         self.pose = None
         self.obstacle = math.inf
+        self.forget_evidence()
         self.episode = 0
         self.steps = 0
         self.running = False
@@ -135,6 +151,7 @@ class GoalChecker(Node):
     def _set_pose(self, x, y, yaw):
         if all(math.isfinite(value) for value in (x, y, yaw)):
             self.pose = (x, y, yaw)
+            self.away_seen = self.away_seen or not goal_reached(self.pose, self.region)
         else:
             self.get_logger().warn('ignored a non-finite pose', throttle_duration_sec=5.0)
 
@@ -150,6 +167,11 @@ class GoalChecker(Node):
 
     def on_scan(self, scan):
         self.obstacle = nearest_obstacle(scan.ranges, scan.range_min, scan.range_max)
+        self.scan_clear_seen = self.scan_clear_seen or self.obstacle >= self.collision_range
+
+    def on_bumper(self, message):
+        self.bumper_clear_seen = self.bumper_clear_seen or not message.data
+        self.contact = bool(message.data) and self.bumper_clear_seen
 
     def on_start_request(self, request, response):
         if self.starting:
@@ -197,18 +219,25 @@ class GoalChecker(Node):
 
     def start_episode(self):
         self.starting = False
+        self.forget_evidence()
         self.episode += 1
         self.steps = 0
         self.running = True
         self.publish('start')
 
+    def forget_evidence(self):
+        """At a start: no scan, contact or pose seen yet counts for the new episode's end."""
+        self.contact = False
+        self.scan_clear_seen = self.bumper_clear_seen = self.away_seen = False
+
     def on_step(self):
         if not self.running:
             return
         self.steps += 1
-        if self.collision_range > 0.0 and self.obstacle < self.collision_range:
+        if self.contact or (self.collision_range > 0.0 and self.scan_clear_seen
+                            and self.obstacle < self.collision_range):
             self.end('collision')
-        elif self.pose is not None and goal_reached(self.pose, self.region):
+        elif self.away_seen and goal_reached(self.pose, self.region):
             self.end('goal')
         elif self.steps >= self.max_steps:
             self.end('timeout')

@@ -71,21 +71,23 @@ def evaluation_figures(mode: str, scored: dict, prefix: str = 'eval') -> dict:
     return figures
 
 
-def run_summary(directory: Path, world: str, eval_episodes: int, seed: int = 0) -> dict:
+def run_summary(directory: Path, world: str, eval_episodes: int, seed: int = 0,
+                map_options: Optional[dict] = None) -> dict:
     """
     Figures of one run directory: its ``episodes.csv``, and its ``last.safetensors`` evaluated.
 
     With ``eval_episodes`` > 0 the weights are scored from the world's fixed start
     (``macn_eval``'s evaluation, ``seed``), sampled (``eval_sampled``) and greedy
     (``eval_greedy``); on circuit2 also with the bookshelf blocking and open
-    (``eval_sampled_blocked``, ...).
+    (``eval_sampled_blocked``, ...). ``map_options``: a map world's ``start`` and ``goal``.
     """
     run = {'directory': str(directory), **curve_figures(read_rows(directory / 'episodes.csv'))}
     weights = directory / 'last.safetensors'
     if eval_episodes and weights.exists():
         policy, _ = load_checkpoint(weights)
         for mode, greedy in (('sampled', False), ('greedy', True)):
-            scored = evaluate(policy, world, eval_episodes, seed=seed, greedy=greedy)
+            scored = evaluate(policy, world, eval_episodes, seed=seed, greedy=greedy,
+                              map_options=map_options)
             run.update(evaluation_figures(mode, scored))
     return run
 
