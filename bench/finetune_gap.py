@@ -17,7 +17,10 @@ two runs never share a domain; DDS discovery stays on the loopback.
 
 ``--in-process`` plays the same episodes without ROS (one simulated robot, the same learner
 core, a new version driving from the next episode, as ``policy_node`` swaps): fast, for trying
-settings; the nodes' numbers are the acceptance ones.
+settings; the nodes' numbers are the acceptance ones. Through the nodes the next episode starts
+``--reset-pause`` seconds of sim time after an end, as a robot is carried back: without the
+pause the simulator's instant reset starts it before the learner has published what it learned
+from the episode, which then drives one episode later than in process.
 
 Example: ``python bench/finetune_gap.py --episodes 30 --seed 0 --real-time-factor 2``.
 """
@@ -56,6 +59,9 @@ def parse_args(argv=None):
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--real-time-factor', type=float, default=5.0)
     parser.add_argument('--gate-episodes', type=int, default=5, help="learner's gate K")
+    parser.add_argument('--reset-pause', type=float, default=10.0,
+                        help="sim seconds from an episode's end to the next start (a person "
+                        'carrying the robot back; the learner publishes meanwhile)')
     parser.add_argument('--timeout', type=float, default=3600.0, help='wall seconds per run')
     parser.add_argument('--in-process', action='store_true',
                         help='without ROS: the simulator and the learner core in this process')
@@ -87,6 +93,7 @@ def drive_stack(args, checkpoint, finetune, work_dir):
             *(word for param in args.learner_param for word in ('-p', param))])], str(log_dir))
         wait_for_line(log_dir / 'learner_node.log', 'learner ready', processes[0][1])
     commands = dict(node_commands(stack))
+    commands['goal_checker'] += ['-p', f'reset_pause:={args.reset_pause}']
     # The policy first, so that the learner matches its decisions before the first episode.
     processes += start([('policy_node', commands.pop('policy_node'))], str(log_dir))
     wait_for_line(log_dir / 'policy_node.log', 'policy ready', processes[-1][1])
@@ -274,7 +281,9 @@ def main(argv=None):
                       'episodes': args.episodes, 'randomization': args.randomization,
                       'in_process': args.in_process,
                       'real_time_factor': None if args.in_process else args.real_time_factor,
-                      'gate_episodes': args.gate_episodes, 'learner_params': args.learner_param,
+                      'gate_episodes': args.gate_episodes,
+                      'reset_pause': None if args.in_process else args.reset_pause,
+                      'learner_params': args.learner_param,
                       'domain_id': os.environ.get('ROS_DOMAIN_ID'), 'plot': args.plot or None,
                       **results, **extra}))
 

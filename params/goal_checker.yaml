@@ -12,5 +12,6 @@ goal_checker:
     max_steps: 500           # control steps before a timeout (paper: 500), [1, 1e6]
     step_rate: 10.0          # Hz of ROS time, [1, 100]
     auto_start: false        # true in simulation: start, and restart after every end
+    reset_pause: 0.0         # s of ROS time from an end to the next automatic start, [0, 3600]
     reset_service: ''        # std_srvs/Trigger called before an automatic start
     driver_topic: cmd_vel    # automatic starts wait for a publisher here (the policy); '': no wait

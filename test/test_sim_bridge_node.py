@@ -28,6 +28,10 @@ def latched_events(ros_node):
     return events
 
 
+def stamp_seconds(stamp):
+    return stamp[0] + stamp[1] * 1e-9
+
+
 def test_scans_follow_the_spec_and_the_robot_moves_on_cmd_vel(launch, ros_node):
     launch(SIM, name='sim_bridge', ready_line='simulating circuit')
     scans, odoms = [], []
@@ -63,7 +67,8 @@ def test_scans_follow_the_spec_and_the_robot_moves_on_cmd_vel(launch, ros_node):
 def test_collision_ends_the_episode_and_auto_start_resets_the_world(launch, ros_node):
     launch(SIM, name='sim_bridge', ready_line='simulating circuit')
     launch(CHECKER + ['-p', 'use_sim_time:=true', '-p', 'world:=circuit', '-p',
-                      'auto_start:=true', '-p', 'reset_service:=/sim_bridge/reset'],
+                      'auto_start:=true', '-p', 'reset_service:=/sim_bridge/reset',
+                      '-p', 'reset_pause:=1.5'],
            name='goal_checker', ready_line='goal checker ready')
     events = latched_events(ros_node)
     bumper = []
@@ -83,6 +88,9 @@ def test_collision_ends_the_episode_and_auto_start_resets_the_world(launch, ros_
     def restarted():
         return any(e.event == 'start' and e.episode == collision.episode + 1 for e in events)
     assert ros_node.spin_until(restarted, timeout=20.0), [e.event for e in events]
+    # The next start waits reset_pause seconds of sim time (the stamps are sim time).
+    restart = next(e for e in events if e.event == 'start' and e.episode == collision.episode + 1)
+    assert stamp_seconds(restart.stamp) - stamp_seconds(collision.stamp) >= 1.5
     # The simulator's contact went out on the bumper, and the reset cleared it.
     assert ros_node.spin_until(lambda: True in bumper and bumper[-1] is False, timeout=20.0)
     assert bumper.index(True) > bumper.index(False)

@@ -199,8 +199,8 @@ def test_the_shipped_weights_reach_the_goal_from_the_fixed_start(world, greedy, 
     """
     Check a CI-sized slice of BENCHMARKS.md's 200-episode evaluation (>= 0.9 there).
 
-    Sampling scores 0.95 (levine_world) and 1.00 (circuit2) over 200 episodes, so a 16-episode
-    slice may hold a few failures (levine_world's first 16 hold 3).
+    Every shipped set scores 1.00 both ways over 200 episodes; the sampled floor leaves room for a
+    few failures of a future set in a 16-episode slice.
     """
     arguments = ['--checkpoint', str(default_checkpoint(world)), '--world', world,
                  '--episodes', '16', '--seed', '0', '--json'] + (['--greedy'] if greedy else [])

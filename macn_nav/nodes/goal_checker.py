@@ -12,9 +12,10 @@ order: collision (nearest scan reading below ``collision_range``, or a contact o
 world, or a map YAML's ``goal`` key) without the simulator.
 
 A new episode starts when ``~/start_episode`` (``std_srvs/Trigger``) is called, by an operator
-after placing the robot, or by itself when ``auto_start`` is set: then it first waits for a
-publisher on ``driver_topic`` and calls ``reset_service`` (the simulator's reset) when one is
-named.
+after placing the robot, or by itself when ``auto_start`` is set: then, ``reset_pause``
+seconds of ROS time after the end (the time a person takes to carry a robot back; a learner
+publishes the weights it learned from the episode meanwhile), it waits for a publisher on
+``driver_topic`` and calls ``reset_service`` (the simulator's reset) when one is named.
 
 Each end counts only on evidence of this episode: a collision once a scan has read clear
 (nearest reading at least ``collision_range``) since the start, a contact once the bumper
@@ -84,6 +85,9 @@ class GoalChecker(Node):
                                   'Control steps per second of ROS time (paper: 10 Hz)')
         self.auto_start = declare_bool(self, 'auto_start', False,
                                        'Start an episode at launch and after every end (sim)')
+        self.reset_pause = declare_float(self, 'reset_pause', 0.0, 0.0, 3600.0,
+                                         'Seconds of ROS time from an end to the next '
+                                         'automatic start (carrying the robot back)')
         self.reset_service = declare_text(self, 'reset_service', '',
                                           'std_srvs/Trigger called before each automatic '
                                           'start; empty: none')
@@ -245,7 +249,9 @@ class GoalChecker(Node):
     def end(self, event):
         self.running = False
         self.publish(event)
-        if self.auto_start:
+        if self.auto_start and self.reset_pause > 0.0:
+            self.create_timer_once(self.reset_pause, self.begin_start)
+        elif self.auto_start:
             self.begin_start()
 
     def publish(self, event):
