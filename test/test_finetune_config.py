@@ -29,7 +29,8 @@ def test_every_field_is_a_parameter_with_its_docstring_default_and_range():
              'anchor_average'}
     a2c_names = {item.name for item in fields(A2CConfig)} - fixed
     assert set(TABLE) == ({item.name for item in fields(LearnerNodeSettings)} | a2c_names
-                          | {'step_reward', 'goal_reward', 'collision_reward'}
+                          | {'step_reward', 'goal_reward', 'collision_reward',
+                             'success_annealing_from', 'success_annealing_window'}
                           | {f'gate.{item.name}' for item in fields(GateConfig)})
     assert NAMED_BEFORE <= set(TABLE)  # no old name is silently dropped by rclpy
     assert TABLE['discount'].default == 0.99 and TABLE['reward_scale'].default == 0.01

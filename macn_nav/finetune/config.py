@@ -14,6 +14,7 @@ import math
 from typing import List
 
 from macn_nav.rl.config import A2CConfig
+from macn_nav.rl.update import success_annealed
 import numpy as np
 
 
@@ -106,11 +107,37 @@ class LearnerConfig:
     gate: GateConfig = GateConfig()
     """The evaluation gate: when new weights count as worse than the last good ones."""
 
+    success_annealing_from: float = field(default=1.0, metadata={'range': (0.0, 1.0)})
+    """
+    Success rate over the last ``success_annealing_window`` scored episodes above which the
+    step size is scaled by ``min(1, (1 - s) / (1 - success_annealing_from))``, as training's
+    ``success_annealing_from`` (full rate until the window is full): weights that reach the
+    goal every time stand still, a failure gives the update its step back (not in the
+    paper); 1: off.
+    """
+
+    success_annealing_window: int = field(default=10, metadata={'range': (1, 1000)})
+    """Scored episodes (driven by this learner's lineage) that the annealing's success counts."""
+
     def __post_init__(self):
         for name in ('step_reward', 'goal_reward', 'collision_reward'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise LearningError(f'LearnerConfig.{name} must be a number, got {value!r}')
+        if not 0.0 <= self.success_annealing_from <= 1.0:
+            raise LearningError('LearnerConfig.success_annealing_from must be in [0, 1], got '
+                                f'{self.success_annealing_from!r}')
+        if self.success_annealing_window < 1:
+            raise LearningError('LearnerConfig.success_annealing_window must be >= 1, got '
+                                f'{self.success_annealing_window!r}')
+
+    def learning_rate(self, recent_successes: List[bool]) -> float:
+        """Return the step size after the scored episodes ``recent_successes`` (oldest first)."""
+        rate = self.a2c.learning_rate
+        window = recent_successes[-self.success_annealing_window:]
+        if self.success_annealing_from >= 1.0 or len(window) < self.success_annealing_window:
+            return rate
+        return success_annealed(rate, sum(window) / len(window), self.success_annealing_from)
 
 
 RECIPE = ('rollout_steps', 'discount', 'reward_scale', 'normalize_advantages',

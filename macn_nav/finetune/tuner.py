@@ -93,6 +93,8 @@ class FineTuner:
         self.optimizer = make_optimizer(self.policy, self.config.a2c)
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.gate = Gate(self.base_version, str(path))
+        self.recent_successes: List[bool] = []
+        """Goals of the newest scored episodes, oldest first (for the step size's annealing)."""
         self.resumed = False
         save_checkpoint(self.store.best, self.policy, self.meta)
         self.save()
@@ -101,8 +103,14 @@ class FineTuner:
         state = load_training_state(self.store.state)
         learner = state.meta.provenance.get('learner')
         keys = {'base_version', 'version', 'gate', 'base_provenance'}
-        if not isinstance(learner, dict) or set(learner) != keys:
+        # A state saved before the annealing existed has no recent successes: none yet.
+        if not isinstance(learner, dict) or set(learner) - {'recent_successes'} != keys:
             raise LearningError(f'{self.store.state} holds no learner state')
+        recent = learner.get('recent_successes', [])
+        if not isinstance(recent, list) or not all(isinstance(goal, bool) for goal in recent):
+            raise LearningError(f'{self.store.state}: recent_successes must be a list of '
+                                f'booleans, got {recent!r}')
+        self.recent_successes = recent
         self.policy = state.policy
         self.meta = CheckpointMeta(state.meta.action_set, state.meta.scan_spec,
                                    learner['base_provenance'])
@@ -135,6 +143,7 @@ class FineTuner:
         """Atomically persist weights, optimizer, counters, gate and the pending episodes."""
         provenance = {'learner': {'base_version': self.base_version, 'version': self.version,
                                   'gate': self.gate.to_dict(),
+                                  'recent_successes': self.recent_successes,
                                   'base_provenance': self.meta.provenance}}
         save_training_state(self.store.state, self.policy, self.optimizer, self.counters,
                             CheckpointMeta(self.meta.action_set, self.meta.scan_spec, provenance))
@@ -188,6 +197,8 @@ class FineTuner:
                                 self.config.gate.episodes):
             self.counters['dropped_episodes'] += 1
             return LearnResult([], None, f'{summary}: dropped, weights not in this lineage')
+        self.recent_successes = (self.recent_successes + [episode.success])[
+            -self.config.success_annealing_window:]
         verdict = self.gate.verdict(self.config.gate)
         if verdict == 'rollback':
             return self._roll_back(summary)
@@ -224,6 +235,8 @@ class FineTuner:
         its steps (their own recurrent state carried through the episode) for the KL anchor.
         """
         results = []
+        for group in self.optimizer.param_groups:
+            group['lr'] = self.config.learning_rate(self.recent_successes)
         state = self.policy.initial_state(1)
         anchor_state = None if self.anchor is None else self.anchor.initial_state(1)
         for _, rollout in episode_rollouts(episode, self.config.a2c.rollout_steps):

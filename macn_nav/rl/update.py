@@ -141,6 +141,16 @@ def make_optimizer(policy: MACNPolicy, config: A2CConfig) -> torch.optim.Adam:
     return torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
 
 
+def success_annealed(rate: float, success: float, anneal_from: float) -> float:
+    """
+    Step size ``rate * min(1, (1 - success) / (1 - anneal_from))`` (not in the paper).
+
+    Full below a success rate of ``anneal_from`` (in ``[0, 1)``), falling linearly to 0 at 100 %:
+    a policy that succeeds stands still, and each failure gives the update its step back.
+    """
+    return rate * min(1.0, (1.0 - success) / (1.0 - anneal_from))
+
+
 def _check_rollout(policy: MACNPolicy, rollout: Rollout):
     steps, envs = rollout.actions.shape
     expected = {

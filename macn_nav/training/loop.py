@@ -23,7 +23,7 @@ from macn_nav.checkpoint import CheckpointError, CheckpointMeta, load_training_s
 from macn_nav.model.policy import build_policy, orthogonal_initialise
 from macn_nav.params_files import SOURCE_PARAMS_DIR
 from macn_nav.rl.trainer import Trainer
-from macn_nav.rl.update import make_optimizer
+from macn_nav.rl.update import make_optimizer, success_annealed
 from macn_nav.scan import ScanSpec
 from macn_nav.tasks import TASKS, world_options
 from macn_nav.training.curves import plot_learning_curves, read_rows, write_rows
@@ -151,7 +151,7 @@ class TrainingRun:
             rate *= max(1.0 - spent, 0.0)
         threshold = settings.success_annealing_from
         if threshold is not None and len(self.recent) >= settings.rolling_window:
-            rate *= min(1.0, (1.0 - self.rolling()[0]) / (1.0 - threshold))
+            rate = success_annealed(rate, self.rolling()[0], threshold)
         for group in self.trainer.optimizer.param_groups:
             group['lr'] = rate
 
