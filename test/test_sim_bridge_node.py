@@ -127,6 +127,7 @@ def test_ends_count_only_on_evidence_from_after_the_start(launch, ros_node):
         return any(e.event == 'collision' for e in events)
     assert ros_node.spin_until(crashed, timeout=20.0), checker.log()
     assert [e.event for e in events] == ['start', 'collision']
+    checker.wait_for_line(r'episode 1: collision after \d+ steps \(contact\)')
 
     # The previous episode's pose in the goal, arriving after the start: not this episode's.
     poses = ros_node.node.create_publisher(PoseStamped, 'pose', 10)

@@ -238,28 +238,32 @@ class GoalChecker(Node):
         if not self.running:
             return
         self.steps += 1
-        if self.contact or (self.collision_range > 0.0 and self.scan_clear_seen
-                            and self.obstacle < self.collision_range):
-            self.end('collision')
+        if self.contact:
+            self.end('collision', 'contact')
+        elif (self.collision_range > 0.0 and self.scan_clear_seen
+              and self.obstacle < self.collision_range):
+            self.end('collision', f'nearest reading {self.obstacle:.3f} m')
         elif self.away_seen and goal_reached(self.pose, self.region):
             self.end('goal')
         elif self.steps >= self.max_steps:
             self.end('timeout')
 
-    def end(self, event):
+    def end(self, event, cause=''):
         self.running = False
-        self.publish(event)
+        self.publish(event, cause)
         if self.auto_start and self.reset_pause > 0.0:
             self.create_timer_once(self.reset_pause, self.begin_start)
         elif self.auto_start:
             self.begin_start()
 
-    def publish(self, event):
+    def publish(self, event, cause=''):
         now = self.get_clock().now().seconds_nanoseconds()
         payload = EpisodeEvent(event=event, episode=self.episode, steps=self.steps,
                                stamp=(int(now[0]), int(now[1])), pose=self.pose)
         self.events.publish(String(data=payload.to_json()))
-        self.get_logger().info(f'episode {self.episode}: {event} after {self.steps} steps')
+        because = f' ({cause})' if cause else ''
+        self.get_logger().info(f'episode {self.episode}: {event} after {self.steps} steps'
+                               f'{because}')
 
 
 main = main_for(GoalChecker)
