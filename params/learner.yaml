@@ -40,5 +40,5 @@ learner_node:
     gate.episodes: 5            # K: episodes of new weights vs K of the last good ones, [1, 1000]
     gate.return_margin: 0.2     # roll back when the mean return drops by more than 20 %, [0, 100]
     gate.success_margin: 0.2    # ... or the success rate drops by more than 0.2, [0, 1]
-    success_annealing_from: 1.0     # success over the window above which the step shrinks to 0 at 100 %; 1 = off (not in the paper), [0, 1]
+    success_annealing_from: 0.5     # success over the window above which the step shrinks to 0 at 100 %; 1 = off (not in the paper), [0, 1]
     success_annealing_window: 10    # scored episodes that annealing's success rate counts, [1, 1000]

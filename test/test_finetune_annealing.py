@@ -20,7 +20,7 @@ from test_learning import (assembler, CONFIG, initial, run_episode,  # noqa: F40
 def test_the_step_size_falls_with_the_success_over_the_window(successes, rate):
     config = LearnerConfig(success_annealing_from=0.5, success_annealing_window=10)
     assert config.learning_rate(successes) == pytest.approx(rate, abs=1e-12)
-    assert LearnerConfig().learning_rate([True] * 10) == 1e-4  # off by default
+    assert LearnerConfig(success_annealing_from=1.0).learning_rate([True] * 10) == 1e-4  # off
 
 
 @pytest.mark.parametrize('change', [{'success_annealing_from': 1.5},

@@ -107,13 +107,14 @@ class LearnerConfig:
     gate: GateConfig = GateConfig()
     """The evaluation gate: when new weights count as worse than the last good ones."""
 
-    success_annealing_from: float = field(default=1.0, metadata={'range': (0.0, 1.0)})
+    success_annealing_from: float = field(default=0.5, metadata={'range': (0.0, 1.0)})
     """
     Success rate over the last ``success_annealing_window`` scored episodes above which the
     step size is scaled by ``min(1, (1 - s) / (1 - success_annealing_from))``, as training's
     ``success_annealing_from`` (full rate until the window is full): weights that reach the
     goal every time stand still, a failure gives the update its step back (not in the
-    paper); 1: off.
+    paper); 1: off. 0.5: through the nodes on the stand-in robot 93 % of episodes 21-30 reached
+    the goal over 3 seeds, against 63 % with it off (BENCHMARKS.md).
     """
 
     success_annealing_window: int = field(default=10, metadata={'range': (1, 1000)})
