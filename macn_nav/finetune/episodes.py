@@ -116,8 +116,8 @@ class TransitionAssembler:
         with self._lock:
             self._accepted = frozenset(versions)
 
-    def _ignore(self, reason):
-        self.ignored[reason] = self.ignored.get(reason, 0) + 1
+    def _ignore(self, reason, count=1):
+        self.ignored[reason] = self.ignored.get(reason, 0) + count
 
     def add_scan(self, stamp: Stamp, model_input: np.ndarray):
         """Remember the model input of the scan stamped ``stamp`` (newest ``scan_window``)."""
@@ -194,8 +194,8 @@ class TransitionAssembler:
         end = _nanoseconds(episode.end.stamp)
         # Decisions that arrived before the end event but were made on the end's scan or later.
         kept = sum(_nanoseconds(d.scan_stamp) < end for d in episode.decisions)
-        for _ in range(len(episode.decisions) - kept):
-            self._ignore('decision after the episode ended')
+        if kept < len(episode.decisions):
+            self._ignore('decision after the episode ended', len(episode.decisions) - kept)
         del episode.decisions[kept:], episode.inputs[kept:]
         if not episode.decisions:
             self._ignore(f'{episode.end.event} before the first decision took effect')

@@ -217,7 +217,6 @@ class GoalChecker(Node):
                                     f'{getattr(result, "message", "no answer")}; retrying')
             self.create_timer_once(1.0, self.begin_start)
             return
-        self.obstacle = math.inf
         self.pose = None
         self.start_episode()
 
