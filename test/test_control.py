@@ -2,7 +2,7 @@
 
 from macn_nav.actions import ActionSet
 from macn_nav.control import Controller, load_weights, Weights, weights_version, WeightsError
-from macn_nav.model import traced
+from macn_nav.model.numpy_step import NumpyStep
 from macn_nav.model.policy import build_policy
 from macn_nav.scan import ScanSpec
 import numpy as np
@@ -18,7 +18,7 @@ def weights(version, seed=0, actions=5):
     torch.manual_seed(seed)
     policy = build_policy('ma_ac_ar', action_count=actions).eval()
     return Weights(policy, ActionSet(angular_rates=tuple(np.linspace(-1, 1, actions))),
-                   ScanSpec(), version, f'/{version}')
+                   ScanSpec(), version, f'/{version}', NumpyStep(policy))
 
 
 def test_first_decision_starts_an_episode_and_the_next_does_not():
@@ -80,58 +80,13 @@ def test_loaded_weights_carry_their_version(tmp_path):
     assert weights_version(path, {}).startswith('sha256:')
 
 
-def test_a_swap_retires_the_old_module_as_a_spare_that_never_drives():
-    old, new = weights('a'), weights('b', seed=1)
-    controller = Controller(old)
-    assert controller.spare_policy() is None
-    controller.offer(new)
-    assert controller.spare_policy() is None  # queued and running: nothing is spare
-    controller.begin_episode()
-    assert controller.spare_policy() is old.policy
-    controller.offer(Weights(old.policy, old.action_set, old.spec, 'c', '/c'))
-    assert controller.spare_policy() is None  # offered again, so no longer spare
-
-
-def test_weights_loaded_into_a_spare_reuse_its_trace_and_match_a_fresh_load(tmp_path):
+def test_decisions_follow_the_loaded_weights(tmp_path):
     first = load_weights(write_checkpoint(tmp_path / 'a.safetensors', version='a', seed=0))
-    controller = Controller(first)
-    controller.offer(load_weights(write_checkpoint(tmp_path / 'b.safetensors', 'b', seed=1)),
-                     now=True)
-    spare = controller.spare_policy()
-    trace = traced._CACHE[spare][1]
-    path = write_checkpoint(tmp_path / 'c.safetensors', version='c', seed=2)
-    reused, fresh = load_weights(path, spare), load_weights(path)
-    assert reused.policy is spare and reused.version == 'c'
-    assert traced._CACHE[spare][1] is trace  # no retrace
-    state = spare.initial_state(1)
-    assert np.array_equal(reused.policy.act(SCAN, state, greedy=True).probabilities,
-                          fresh.policy.act(SCAN, state, greedy=True).probabilities)
-
-
-def test_a_spare_of_another_architecture_is_left_alone(tmp_path):
-    spare = load_weights(write_checkpoint(tmp_path / 'a.safetensors', 'a')).policy
-    before = {name: tensor.clone() for name, tensor in spare.state_dict().items()}
-    loaded = load_weights(write_checkpoint(tmp_path / 'b.safetensors', 'b', variant='ac'), spare)
-    assert loaded.policy is not spare
-    assert all(torch.equal(before[name], tensor) for name, tensor in spare.state_dict().items())
-
-
-def test_a_spare_given_at_start_is_offered():
-    spare = weights('spare').policy
-    controller = Controller(weights('a'), spares=[spare])
-    assert controller.spare_policy() is spare
-
-
-def test_updates_faster_than_episodes_always_find_a_spare():
-    running, first, second = weights('a'), weights('s1').policy, weights('s2').policy
-    controller = Controller(running, spares=[first, second])
-
-    def queue(version):
-        spare = controller.spare_policy()
-        controller.offer(Weights(spare, running.action_set, running.spec, version, '/' + version))
-        return spare
-
-    # No episode starts: each update replaces the queued one, whose module is free again.
-    assert [queue(version) for version in 'bcde'] == [first, second, first, second]
-    controller.begin_episode()  # 'e' drives; the module that drove 'a' is spare again
-    assert controller.spare_policy() is running.policy
+    second = load_weights(write_checkpoint(tmp_path / 'b.safetensors', version='b', seed=1))
+    controller = Controller(first, greedy=True)
+    controller.offer(second, now=True)
+    step = controller.decide(SCAN)
+    state = second.policy.initial_state(1)
+    expected = second.policy.act(SCAN, state, episode_start=True, greedy=True)
+    assert step.version == 'b' and step.action == int(expected.actions[0])
+    np.testing.assert_allclose(step.probabilities, expected.probabilities[0], atol=1e-6)

@@ -42,7 +42,7 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
             decisions.append(record.value)
     if not decisions:
         raise LearningError(f'{bag_path}: no decisions on /{DECISION_TOPIC}')
-    state = weights.policy.initial_state(1)
+    state = weights.step.initial_state()
     compared = unmatched = unusable = agree = before_start = 0
     distances, largest = [], 0.0
     by_version = defaultdict(int)
@@ -67,10 +67,10 @@ def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=
         if model_input is None:
             unusable += 1
             continue
-        result = weights.policy.act(model_input, state, episode_start=decision.episode_start,
-                                    greedy=True)
+        result = weights.step.decide(model_input, state, episode_start=decision.episode_start,
+                                     greedy=True)
         state = result.state
-        probabilities = result.probabilities[0].astype(np.float64)
+        probabilities = result.probabilities.astype(np.float64)
         recorded = np.asarray(decision.probabilities)
         if recorded.shape != probabilities.shape:
             raise LearningError(f'recorded decisions have {recorded.size} actions, the '

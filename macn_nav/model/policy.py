@@ -17,8 +17,9 @@ eq. (15), with ``R(s, a) = R_bar(s)`` (:mod:`macn_nav.model.value_iteration`).
 
 The recurrent state (:class:`LSTMState` or :class:`DNCState`) is reset wherever
 ``episode_start`` is true, *before* the step consumes the scan. ``act`` is the inference path
-(no autograd; used by the ROS node at batch 1 and by rollout collection; its step runs as a
-TorchScript trace of the same ops, :mod:`macn_nav.model.traced`), ``unroll`` the training
+(no autograd; used by rollout collection and evaluation; its step runs as a TorchScript trace
+of the same ops, :mod:`macn_nav.model.traced`; the ROS node's batch-1 decisions run the same
+step in numpy, :mod:`macn_nav.model.numpy_step`), ``unroll`` the training
 path that recomputes ``T`` steps from a saved state (used by the update).
 """
 

@@ -1,8 +1,9 @@
 """
 The inference step of :meth:`MACNPolicy.act` as a TorchScript trace, one per batch size.
 
-``act`` is called once per control period on the robot (batch 1) and once per vector step in
-rollout collection (batch ``B``); its forward pass is about 150 small ops whose Python dispatch
+``act`` is called once per vector step in rollout collection (batch ``B``) and once per step
+of an evaluation (batch 1; the robot's node decides through :mod:`macn_nav.model.numpy_step`,
+equal to 1e-6); its forward pass is about 150 small ops whose Python dispatch
 costs as much as their arithmetic. Traced, the same aten ops run from TorchScript's interpreter
 without the Python frames in between: the outputs are bit-for-bit those of the eager step
 (:mod:`test.test_model_traced`), at roughly half the wall time at batch 1.

@@ -9,7 +9,6 @@ between :meth:`PolicyLoop.start` and :meth:`PolicyLoop.halt`, the control timer.
 :class:`macn_nav.control.Controller`'s.
 """
 
-import copy
 import math
 import re
 import threading
@@ -19,7 +18,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from macn_nav.checkpoint import CheckpointError
-from macn_nav.control import Controller, load_weights, SPARES, warm_up, WeightsError
+from macn_nav.control import Controller, load_weights, WeightsError
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
                              WEIGHTS_TOPIC, WeightsUpdate)
 from macn_nav.nodes.messages import command_message, command_type, parse_payload
@@ -54,9 +53,7 @@ class PolicyLoop:
         self.control_rate = settings.control_rate
         self.watchdog_timeout = settings.watchdog_timeout
         self.action_set = settings.action_set
-        self.controller = Controller(
-            weights, greedy=settings.greedy, seed=settings.seed,
-            spares=[warm_up(copy.deepcopy(weights.policy)) for _ in range(SPARES)])
+        self.controller = Controller(weights, greedy=settings.greedy, seed=settings.seed)
         self.commands = node.create_publisher(command_type(settings.stamped), 'cmd_vel',
                                               command_qos())
         self.decisions = node.create_publisher(String, DECISION_TOPIC, DECISION_DEPTH)
@@ -234,7 +231,7 @@ class PolicyLoop:
 
     def _load_update(self, update):
         try:
-            weights = load_weights(update.checkpoint, self.controller.spare_policy())
+            weights = load_weights(update.checkpoint)
             if weights.version != update.version:
                 raise WeightsError(f'update names version {update.version!r}, the file holds '
                                    f'{weights.version!r}')

@@ -77,7 +77,8 @@ def declare_policy_parameters(node, weights) -> PolicySettings:
                          'of the checkpoint')
     scan_limits = declare_scan_limits(node)
     torch.set_num_threads(declare_int(node, 'torch_threads', 1, 1, 16,
-                                      'Threads torch may use for one forward pass'))
+                                      'Threads torch may use (loading weights; decisions run '
+                                      'in numpy, macn_nav.model.numpy_step)'))
     greedy = declare_bool(node, 'greedy', False,
                           'Take the most likely action instead of sampling the policy')
     seed = declare_int(node, 'seed', 0, 0, 2 ** 31 - 1, 'Seed of action sampling')

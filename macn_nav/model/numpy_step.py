@@ -1,0 +1,306 @@
+"""
+The robot's batch-1 decision in numpy: :meth:`MACNPolicy.act`'s step, a few times cheaper.
+
+On the robot the policy decides once per scan, 10-50 times a second, for one sequence. There
+the cost of a torch step is its dispatch, not its arithmetic: about 130 small ops at batch 1,
+each through the dispatcher, which between two scans falls out of the CPU's caches (measured in
+BENCHMARKS.md, "Control loop over DDS": the same traced step takes 0.65 ms called back to back
+and 1.3 ms called every 20 ms). numpy runs the same arithmetic through a much shorter path per
+op, and this module shapes it to need fewer ops than the torch model:
+
+* both 3x3 convolutions and every VI backup (paper §III.A, eq. (15)) are one matrix product
+  over a fixed strided view of a zero-padded buffer (the ``3 x 3`` neighbourhoods of every
+  cell), which the step writes its input into; no im2col is built,
+* the LSTM controller and the DNC memory (:mod:`macn_nav.model.memory`, its equations in the
+  same order) on unbatched vectors.
+
+It reads the policy's parameters through numpy views of their storage, so a ``load_state_dict``
+into the module (what the node's weight swaps do) is seen by the next decision. Outputs equal
+the eager model's to float32 rounding (``test/test_model_numpy_step.py``: probabilities and
+values to 1e-6, the state to 1e-5 relative, over 30 steps); so, unlike the trace, sampled
+decisions equal ``act``'s only where a probability is not within that of its draw, which is why
+training and evaluation keep ``act`` (their runs repeat bit for bit) and the robot's
+:class:`macn_nav.control.Controller` uses this.
+
+State is the policy's own :class:`LSTMState` / :class:`DNCState` with numpy arrays of the same
+``(1, ...)`` shapes; :meth:`NumpyStep.initial_state` makes the zero state.
+"""
+
+from typing import NamedTuple, Optional
+
+from macn_nav.model.config import ModelError
+from macn_nav.model.memory import (DNCState, LSTMState, MemoryState, NORM_FLOOR, READ_MODES,
+                                   USAGE_FLOOR)
+import numpy as np
+from numpy.lib.stride_tricks import as_strided
+import torch
+
+SOFTPLUS_LINEAR_ABOVE = 20.0
+"""``softplus(x) = x`` above this, as torch's ``threshold`` (its default, 20)."""
+
+
+class Decision(NamedTuple):
+    """One batch-1 step: what :class:`macn_nav.model.policy.ActResult` holds, unbatched."""
+
+    action: int
+    """Chosen action index."""
+
+    probabilities: np.ndarray
+    """``pi(. | s_t)``, float32 ``(A,)``."""
+
+    value: float
+    """Critic estimate ``V(s_t)``."""
+
+    state: object
+    """Next recurrent state (numpy, ``(1, ...)`` shapes)."""
+
+
+def _sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def _softmax(x):
+    shifted = np.exp(x - x.max(axis=-1, keepdims=True))
+    return shifted / shifted.sum(axis=-1, keepdims=True)
+
+
+def _softplus(x):
+    return np.where(x > SOFTPLUS_LINEAR_ABOVE, x,
+                    np.log1p(np.exp(np.minimum(x, SOFTPLUS_LINEAR_ABOVE))))
+
+
+def _neighbourhoods(padded: np.ndarray) -> np.ndarray:
+    """
+    ``(C, H + 2, W + 2)`` zero-padded -> read-only view ``(C, 3, 3, H, W)`` of it.
+
+    ``view[c, dy, dx, y, x] = padded[c, y + dy, x + dx]``: reshaped to ``(C * 9, H * W)`` it is
+    the im2col matrix of a 3x3 cross-correlation with padding 1, in the ``(C_in, 3, 3)`` order
+    of a ``Conv2d`` weight, and follows whatever is written into ``padded``.
+    """
+    channels, rows, columns = padded.shape
+    stride_c, stride_y, stride_x = padded.strides
+    return as_strided(padded, (channels, 3, 3, rows - 2, columns - 2),
+                      (stride_c, stride_y, stride_x, stride_y, stride_x), writeable=False)
+
+
+def _content_weights(memory, keys, strengths):
+    """``C(M, k, beta)``: ``(N, W)``, ``(K, W)``, ``(K,)`` -> ``(K, N)``."""
+    memory_unit = memory / (np.sqrt((memory * memory).sum(axis=-1, keepdims=True)) + NORM_FLOOR)
+    keys_unit = keys / (np.sqrt((keys * keys).sum(axis=-1, keepdims=True)) + NORM_FLOOR)
+    return _softmax((keys_unit @ memory_unit.T) * strengths[:, None])
+
+
+def _allocation_weights(usage):
+    """Allocation ``a`` from usage ``u`` ``(N,)``; ties go to the lower slot index."""
+    usage = USAGE_FLOOR + (1.0 - USAGE_FLOOR) * usage
+    order = np.argsort(usage, kind='stable')
+    sorted_usage = usage[order]
+    before = np.cumprod(np.concatenate(([1.0], sorted_usage[:-1])).astype(np.float32))
+    allocation = np.empty_like(usage)
+    allocation[order] = (1.0 - sorted_usage) * before
+    return allocation
+
+
+class NumpyStep:
+    """
+    One policy's batch-1 step in numpy; not thread-safe (it owns scratch buffers).
+
+    :param policy: a :class:`macn_nav.model.policy.MACNPolicy`; it must outlive this object
+        and keep its parameter storage (``load_state_dict`` does; ``.to()`` does not).
+    """
+
+    def __init__(self, policy):
+        config = policy.config
+        parameters = {name: tensor.detach().numpy()
+                      for name, tensor in policy.named_parameters()}
+        if any(array.dtype != np.float32 for array in parameters.values()):
+            raise ModelError('the numpy step needs float32 parameters')
+        self.policy = policy
+        self.memory = policy.variant.memory
+        self.beams = config.beams
+        self.rows, self.columns = config.grid_rows, config.grid_columns
+        self.vi_actions, self.vi_iterations = config.vi_actions, config.vi_iterations
+        self.vi_discount = np.float32(config.vi_discount)
+        self.value_pool = config.value_pool
+        self.heads, self.word = config.read_heads, config.word_size
+        channels = config.encoder_channels
+        cells = self.rows * self.columns
+
+        def weight(name, *shape):
+            array = parameters[name]
+            return array.reshape(shape) if shape else array
+
+        # (C_out, C_in * 9) views in the (C_in, dy, dx) order of the neighbourhood views.
+        self.convolutions = [
+            (weight('encoder.convolutions.0.weight', channels, 9),
+             weight('encoder.convolutions.0.bias', channels, 1)),
+            (weight('encoder.convolutions.2.weight', channels, channels * 9),
+             weight('encoder.convolutions.2.bias', channels, 1))]
+        self.features = (weight('encoder.features.1.weight'), weight('encoder.features.1.bias'))
+        self.reward_map = (weight('encoder.reward_map.weight', 1, channels),
+                           weight('encoder.reward_map.bias'))
+        self.transition = (weight('encoder.transition.weight'), weight('encoder.transition.bias'))
+        prefix = 'core.controller.' if self.memory else 'core.'
+        self.controller = tuple(weight(prefix + name) for name in
+                                ('weight_ih', 'weight_hh', 'bias_ih', 'bias_hh'))
+        if self.memory:
+            self.interface = (weight('core.interface.weight'), weight('core.interface.bias'))
+            self.off_diagonal = 1.0 - np.eye(config.memory_slots, dtype=np.float32)
+            # The flat interface's [keys | strengths | gates | read modes], as parse_interface.
+            bounds = np.cumsum([0, self.heads * self.word + 2 * self.word, self.heads + 1,
+                                self.word + self.heads + 2, self.heads * READ_MODES])
+            self.interface_split = tuple(zip(bounds[:-1], bounds[1:]))
+        self.dense = (weight('dense.0.weight'), weight('dense.0.bias'))
+        self.critic_dense = ((weight('critic_dense.0.weight'), weight('critic_dense.0.bias'))
+                             if policy.critic_dense is not None else None)
+        self.actor = (weight('actor.weight'), weight('actor.bias'))
+        self.critic = (weight('critic.weight'), weight('critic.bias'))
+
+        # Zero-padded inputs of the two convolutions and of the VI backups, and their views.
+        self.padded = [np.zeros((1, self.rows + 2, self.columns + 2), np.float32),
+                       np.zeros((channels, self.rows + 2, self.columns + 2), np.float32),
+                       np.zeros((1, self.rows + 2, self.columns + 2), np.float32)]
+        self.windows = [_neighbourhoods(padded) for padded in self.padded]
+        self.cells = cells
+
+    def initial_state(self):
+        """Return the all-zero state of one sequence (the policy's zero state, in numpy)."""
+        return _to_numpy(self.policy.initial_state(1))
+
+    def decide(self, scan: np.ndarray, state, episode_start: bool = False, greedy: bool = False,
+               generator: Optional[torch.Generator] = None) -> Decision:
+        """
+        Choose an action for one normalised scan ``(beams,)`` in ``[0, 1]``.
+
+        Samples as ``act`` does (inverse CDF of ``pi`` against ``torch.rand(1, 1, generator)``),
+        or takes the most probable action with ``greedy``.
+
+        :raises ModelError: wrong shape, or values outside ``[0, 1]`` or NaN.
+        """
+        scan = np.asarray(scan, dtype=np.float32)
+        if scan.shape not in ((self.beams,), (1, self.beams)):
+            raise ModelError(f'the numpy step takes one scan of {self.beams} beams, '
+                             f'got shape {scan.shape}')
+        if not (scan.min() >= 0.0 and scan.max() <= 1.0):
+            raise ModelError('scans must be normalised into [0, 1] (see macn_nav.scan); '
+                             'got values outside it or NaN')
+        if episode_start:
+            state = self.initial_state()
+        # Non-finite weights or state give non-finite outputs, which the caller checks for;
+        # numpy's warnings about them would only fill the node's log.
+        with np.errstate(all='ignore'):
+            probabilities, value, state = self.step(scan.reshape(-1), state)
+        if greedy:
+            action = int(probabilities.argmax())
+        else:
+            uniform = float(torch.rand(1, 1, generator=generator))
+            below = int((np.cumsum(probabilities) < uniform).sum())
+            action = min(below, len(probabilities) - 1)
+        return Decision(action, probabilities, value, state)
+
+    def step(self, scan: np.ndarray, state):
+        """``(pi (A,), V, next state)`` for one scan ``(beams,)`` (no checks, no reset)."""
+        features, inputs = self.perceive(scan)
+        if self.memory:
+            output, state = self._dnc(inputs, state)
+        else:
+            hidden, cell = self._lstm(inputs, state.hidden[0], state.cell[0])
+            output, state = hidden, LSTMState(hidden[None], cell[None])
+        weight, bias = self.dense
+        hidden = np.maximum(weight @ output + bias, 0.0)
+        critic_hidden = hidden
+        if self.critic_dense is not None:
+            weight, bias = self.critic_dense
+            critic_hidden = np.maximum(weight @ output + bias, 0.0)
+        weight, bias = self.actor
+        probabilities = _softmax(weight @ hidden + bias)
+        weight, bias = self.critic
+        return probabilities, float((weight @ critic_hidden + bias)[0]), state
+
+    def perceive(self, scan: np.ndarray):
+        """Run :meth:`MACNPolicy.perceive`'s encoder, VI and pooling: ``(phi (F,), [phi, v])``."""
+        rows, columns, cells = self.rows, self.columns, self.cells
+        maps = scan.reshape(1, rows, columns)
+        for padded, window, (weight, bias) in zip(self.padded, self.windows, self.convolutions):
+            padded[:, 1:-1, 1:-1] = maps
+            maps = weight @ window.reshape(-1, cells) + bias
+            np.maximum(maps, 0.0, out=maps)
+            maps = maps.reshape(-1, rows, columns)
+        flat_map = maps.reshape(len(maps), cells)
+        weight, bias = self.features
+        features = np.tanh(weight @ flat_map.reshape(-1) + bias)
+        weight, bias = self.transition
+        # gamma f(s' | s, a), (A, 9) in (dy, dx) order; R_bar (H * W,).
+        kernel = _softmax((weight @ features + bias).reshape(self.vi_actions, 9))
+        kernel *= self.vi_discount
+        weight, bias = self.reward_map
+        reward = (weight @ flat_map + bias).reshape(cells)
+        # V_0 = 0; each backup: Q = R + gamma sum f V (one product), V = max_a Q.
+        padded, window = self.padded[2], self.windows[2]
+        values = padded[0, 1:-1, 1:-1]
+        values[:] = 0.0
+        for _ in range(self.vi_iterations):
+            q_values = kernel @ window.reshape(9, cells)
+            q_values += reward
+            values[:] = q_values.max(axis=0).reshape(rows, columns)
+        pool = self.value_pool
+        local = values[:rows // pool * pool, :columns // pool * pool].reshape(
+            rows // pool, pool, columns // pool, pool).max(axis=(1, 3))
+        return features, np.concatenate((features, local.reshape(-1)))
+
+    def _lstm(self, inputs, hidden, cell):
+        weight_ih, weight_hh, bias_ih, bias_hh = self.controller
+        gates = weight_ih @ inputs + bias_ih + weight_hh @ hidden + bias_hh
+        size = len(hidden)
+        ingate, forget, cellgate, outgate = (gates[index * size:(index + 1) * size]
+                                             for index in range(4))
+        cell = _sigmoid(forget) * cell + _sigmoid(ingate) * np.tanh(cellgate)
+        return _sigmoid(outgate) * np.tanh(cell), cell
+
+    def _dnc(self, inputs, state: DNCState):
+        """:class:`macn_nav.model.memory.DNC`'s step on one sequence."""
+        access = MemoryState(*(array[0] for array in state.access))
+        hidden, cell = self._lstm(np.concatenate((inputs, access.read_vectors.reshape(-1))),
+                                  state.controller.hidden[0], state.controller.cell[0])
+        heads, word = self.heads, self.word
+        weight, bias = self.interface
+        flat = weight @ hidden + bias
+        keys, strengths, gates, modes = (flat[start:end] for start, end in self.interface_split)
+        strengths = 1.0 + _softplus(strengths)
+        gates = _sigmoid(gates)
+        read_keys = keys[:heads * word].reshape(heads, word)
+        write_key = keys[heads * word:heads * word + word]
+        write_vector = keys[heads * word + word:]
+        erase, free_gates = gates[:word], gates[word:word + heads]
+        allocation_gate, write_gate = gates[word + heads], gates[word + heads + 1]
+        read_modes = _softmax(modes.reshape(heads, READ_MODES))
+
+        # The equations of macn_nav.model.memory, in its order.
+        retention = np.prod(1.0 - free_gates[:, None] * access.read_weights, axis=0)
+        usage = (access.usage + access.write_weights
+                 - access.usage * access.write_weights) * retention
+        write_content = _content_weights(access.memory, write_key[None],
+                                         strengths[heads:])[0]
+        write_weights = write_gate * (allocation_gate * _allocation_weights(usage)
+                                      + (1.0 - allocation_gate) * write_content)
+        column = write_weights[:, None]
+        memory = access.memory * (1.0 - column * erase) + column * write_vector
+        link = ((1.0 - column - write_weights) * access.link
+                + column * access.precedence) * self.off_diagonal
+        precedence = (1.0 - write_weights.sum()) * access.precedence + write_weights
+        read_weights = (read_modes[:, :1] * (access.read_weights @ link)
+                        + read_modes[:, 1:2] * _content_weights(memory, read_keys,
+                                                                strengths[:heads])
+                        + read_modes[:, 2:] * (access.read_weights @ link.T))
+        read_vectors = read_weights @ memory
+        access = MemoryState(memory, usage, link, precedence, write_weights, read_weights,
+                             read_vectors)
+        output = np.concatenate((hidden, read_vectors.reshape(-1)))
+        return output, DNCState(LSTMState(hidden[None], cell[None]),
+                                MemoryState(*(array[None] for array in access)))
+
+
+def _to_numpy(state):
+    if isinstance(state, torch.Tensor):
+        return state.numpy()
+    return type(state)(*(_to_numpy(field) for field in state))
