@@ -42,12 +42,12 @@ def forward_latency(variant: str, calls: int, paced_calls: int, period: float) -
     torch.set_num_threads(1)
     policy = build_policy(variant, ModelConfig(), ACTIONS, seed=0).eval()
     step = NumpyStep(policy)
-    generators = [torch.Generator().manual_seed(0) for _ in range(2)]
+    torch_draws, numpy_draws = torch.Generator().manual_seed(0), np.random.default_rng(0)
     paths = {
-        'act': (lambda scan, state: policy.act(scan, state, generator=generators[0]).state,
+        'act': (lambda scan, state: policy.act(scan, state, generator=torch_draws).state,
                 policy.initial_state(1)),
         'numpy_step': (lambda scan, state: step.decide(scan, state,
-                                                       generator=generators[1]).state,
+                                                       generator=numpy_draws).state,
                        step.initial_state())}
     scans = np.random.default_rng(0).random((max(calls, paced_calls), ModelConfig().beams),
                                             dtype=np.float32)

@@ -109,7 +109,7 @@ class Controller:
         """Drive with ``weights``; ``seed`` seeds the sampling of actions."""
         self.weights = weights
         self.greedy = greedy
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = np.random.default_rng(seed)
         self.state = weights.step.initial_state()
         self.pending: Optional[Weights] = None
         self.reset_next = True

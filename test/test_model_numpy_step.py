@@ -78,19 +78,30 @@ def test_the_step_reads_weights_loaded_into_its_policy():
     assert not np.allclose(after, before)
 
 
-@pytest.mark.parametrize('greedy', [False, True])
-def test_decisions_are_the_actions_act_takes_with_the_same_generator(greedy):
+def test_greedy_decisions_are_the_actions_act_takes():
     policy = build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval()
     step = NumpyStep(policy)
-    ours, theirs = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
     state, numpy_state = policy.initial_state(1), step.initial_state()
     for index, scan in enumerate(scans(40, seed=6)):
         start = index % 15 == 0
-        decision = step.decide(scan, numpy_state, start, greedy=greedy, generator=ours)
-        result = policy.act(scan, state, start, greedy=greedy, generator=theirs)
+        decision = step.decide(scan, numpy_state, start, greedy=True)
+        result = policy.act(scan, state, start, greedy=True)
         assert decision.action == int(result.actions[0])
         np.testing.assert_allclose(decision.probabilities, result.probabilities[0], atol=1e-6)
         numpy_state, state = decision.state, result.state
+
+
+def test_sampled_decisions_invert_the_cdf_at_the_generators_draws():
+    step = NumpyStep(build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval())
+    draws = np.random.default_rng(5)
+    generator, state, actions = np.random.default_rng(5), step.initial_state(), []
+    for scan in scans(200, seed=6):
+        decision = step.decide(scan, state, generator=generator)
+        expected = min(int((np.cumsum(decision.probabilities) < draws.random()).sum()), 4)
+        assert decision.action == expected
+        state = decision.state
+        actions.append(decision.action)
+    assert set(actions) == set(range(5))  # a near-uniform untrained policy tries every action
 
 
 def test_an_episode_start_resets_the_memory():

@@ -162,18 +162,20 @@ class NumpyStep:
                        np.zeros((1, self.rows + 2, self.columns + 2), np.float32)]
         self.windows = [_neighbourhoods(padded) for padded in self.padded]
         self.cells = cells
+        self.zero_state = _map(lambda tensor: tensor.numpy(), policy.initial_state(1))
+        self.generator = np.random.default_rng()
 
     def initial_state(self):
         """Return the all-zero state of one sequence (the policy's zero state, in numpy)."""
-        return _to_numpy(self.policy.initial_state(1))
+        return _map(np.copy, self.zero_state)
 
     def decide(self, scan: np.ndarray, state, episode_start: bool = False, greedy: bool = False,
-               generator: Optional[torch.Generator] = None) -> Decision:
+               generator: Optional[np.random.Generator] = None) -> Decision:
         """
         Choose an action for one normalised scan ``(beams,)`` in ``[0, 1]``.
 
-        Samples as ``act`` does (inverse CDF of ``pi`` against ``torch.rand(1, 1, generator)``),
-        or takes the most probable action with ``greedy``.
+        Samples as ``act`` does, by the inverse CDF of ``pi`` at one uniform draw (from
+        ``generator``, a fresh one if None), or takes the most probable action with ``greedy``.
 
         :raises ModelError: wrong shape, or values outside ``[0, 1]`` or NaN.
         """
@@ -193,7 +195,7 @@ class NumpyStep:
         if greedy:
             action = int(probabilities.argmax())
         else:
-            uniform = float(torch.rand(1, 1, generator=generator))
+            uniform = (generator if generator is not None else self.generator).random()
             below = int((np.cumsum(probabilities) < uniform).sum())
             action = min(below, len(probabilities) - 1)
         return Decision(action, probabilities, value, state)
@@ -252,10 +254,10 @@ class NumpyStep:
         weight_ih, weight_hh, bias_ih, bias_hh = self.controller
         gates = weight_ih @ inputs + bias_ih + weight_hh @ hidden + bias_hh
         size = len(hidden)
-        ingate, forget, cellgate, outgate = (gates[index * size:(index + 1) * size]
-                                             for index in range(4))
-        cell = _sigmoid(forget) * cell + _sigmoid(ingate) * np.tanh(cellgate)
-        return _sigmoid(outgate) * np.tanh(cell), cell
+        # Gates (i, f, g, o) as torch's LSTMCell: one sigmoid over all four, g's tanh apart.
+        squashed = _sigmoid(gates)
+        cell = squashed[size:2 * size] * cell + squashed[:size] * np.tanh(gates[2 * size:3 * size])
+        return squashed[3 * size:] * np.tanh(cell), cell
 
     def _dnc(self, inputs, state: DNCState):
         """:class:`macn_nav.model.memory.DNC`'s step on one sequence."""
@@ -300,7 +302,8 @@ class NumpyStep:
                                 MemoryState(*(array[None] for array in access)))
 
 
-def _to_numpy(state):
-    if isinstance(state, torch.Tensor):
-        return state.numpy()
-    return type(state)(*(_to_numpy(field) for field in state))
+def _map(function, state):
+    """Apply ``function`` to every array of a (nested) NamedTuple state."""
+    if isinstance(state, (torch.Tensor, np.ndarray)):
+        return function(state)
+    return type(state)(*(_map(function, field) for field in state))
