@@ -5,7 +5,10 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    each one from ``publish()`` to the arrival of the decision that names its stamp (the decision
    and its ``cmd_vel`` go out together), p50 / p99 / max.
 2. Jitter (``control_mode: timer``, 10 Hz): scans at 10 Hz for ``--periods`` control periods;
-   the deviation of each ``cmd_vel`` inter-arrival time from 100 ms, p50 / p99 / max.
+   the deviation of each ``cmd_vel`` inter-arrival time from 100 ms, p50 / p99 / max. The
+   probe timestamps arrivals in its own loop, so it also records its own pauses longer than
+   :data:`PROBE_STALL` (``probe_stalls``: count, longest, periods they span) and, where there
+   were any, the jitter over the periods it was awake through (``period_jitter_ms_probe_awake``).
 3. Where the time goes: the node's own per-stage medians from ``/diagnostics`` (adapter,
    inference, publish; :data:`macn_nav.nodes.policy_loop.STAGES`), the rest of the median
    latency being DDS, (de)serialisation and the executor; and inference's share of the period.
@@ -25,6 +28,7 @@ Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` 
 """
 
 import argparse
+import gc
 import json
 import os
 from pathlib import Path
@@ -37,6 +41,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from ros_harness import DomainLease, NodeProcess, RosNode  # noqa: E402, I100
+
+
+PROBE_STALL = 0.02
+"""A pause of the probe's own loop longer than this (s) marks the periods it spans."""
 
 
 def scan_message(spec, stamp_ns, rng):
@@ -132,21 +140,32 @@ def measure_jitter(probe, spec, periods, rng):
     stages = collect_stages(probe)
     publisher = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
     deadline = time.perf_counter() + 1.0 + periods * 0.1
-    next_scan = last_scan = time.perf_counter()
+    next_scan = last_scan = looped = time.perf_counter()
+    stalls = []  # (start, end) of the probe's own pauses: it timestamps arrivals late there
     while time.perf_counter() < deadline:
         if time.perf_counter() >= next_scan:
             publisher.publish(scan_message(spec, time.time_ns(), rng))
             last_scan = time.perf_counter()
             next_scan += 0.1
         probe.executor.spin_once(timeout_sec=0.002)
+        now = time.perf_counter()
+        if now - looped > PROBE_STALL:
+            stalls.append((looped, now))
+        looped = now
     driving = len(arrivals)
     # The scans stop here: the watchdog should stop the robot within its timeout.
     if not probe.spin_until(lambda: any(stopped for _, stopped in arrivals[driving:]),
                             timeout=10.0):
         raise RuntimeError('the watchdog did not stop the robot within 10 s of the last scan')
     stop = next(at for at, stopped in arrivals[driving:] if stopped)
-    gaps = np.diff(np.array([at for at, _ in arrivals[10:driving]])) * 1e3
-    return np.abs(gaps - 100.0), stage_medians(stages), stop - last_scan
+    times = np.array([at for at, _ in arrivals[10:driving]])
+    jitter = np.abs(np.diff(times) * 1e3 - 100.0)
+    # A period the probe slept through (or the one after, whose message it took at once)
+    # measures the probe, not the node.
+    probe_stalled = np.zeros(jitter.size, bool)
+    for start, end in stalls:
+        probe_stalled |= (times[1:] >= start) & (times[:-1] <= end + 0.1)
+    return jitter, probe_stalled, stalls, stage_medians(stages), stop - last_scan
 
 
 def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None):
@@ -187,6 +206,7 @@ def percentiles(values):
 def measure(probe, spec, args, rng, mode, phase, results):
     """Measure ``mode`` (latency or jitter) into ``results`` under keys ending in ``phase``."""
     during = ' while learning' if phase else ''
+    gc.freeze()  # the probe's own full collections would pause it, as the nodes' (runner.py)
     if mode == 'scan':
         # Later stamps while learning: the policy decides on each scan once.
         latency, lost, stages = measure_latency(probe, spec, args.scans, args.scan_rate, rng,
@@ -202,8 +222,15 @@ def measure(probe, spec, args, rng, mode, phase, results):
               f'{args.scan_rate:g} Hz: {results[f"latency_ms{phase}"]} ms; lost {lost}; '
               f'p50 by stage {results[f"stages_ms_p50{phase}"]} ms')
     else:
-        jitter, stages, watchdog = measure_jitter(probe, spec, args.periods, rng)
+        jitter, probe_stalled, stalls, stages, watchdog = measure_jitter(
+            probe, spec, args.periods, rng)
         results[f'period_jitter_ms{phase}'] = percentiles(jitter)
+        results[f'probe_stalls{phase}'] = {
+            'count': len(stalls), 'max_ms': round(max(
+                (end - start for start, end in stalls), default=0.0) * 1e3, 1),
+            'periods': int(probe_stalled.sum())}
+        if probe_stalled.any():
+            results[f'period_jitter_ms_probe_awake{phase}'] = percentiles(jitter[~probe_stalled])
         results[f'watchdog_stop_s{phase}'] = round(watchdog, 3)
         inference = stages['inference']
         share = inference / 100.0 if inference is not None else float('nan')
@@ -212,7 +239,8 @@ def measure(probe, spec, args, rng, mode, phase, results):
         print(f'cmd_vel period jitter{during} over {jitter.size} periods: '
               f'{results[f"period_jitter_ms{phase}"]} ms; inference p50 '
               f'{results[f"inference_ms_p50{phase}"]} ms = {share:.2%} of the 100 ms period; '
-              f'stopped {watchdog:.3f} s after the last scan')
+              f'stopped {watchdog:.3f} s after the last scan; the probe itself paused '
+              f'{results[f"probe_stalls{phase}"]}')
 
 
 def run_modes(domain, args, spec, rng, work, results):

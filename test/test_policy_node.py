@@ -180,6 +180,12 @@ def set_parameter(ros_node, name, value, node='policy_node'):
     return future.result().results[0]
 
 
+def test_start_up_objects_are_frozen_out_of_the_garbage_collector(policy):
+    # A full collection over them would pause the control timer for tens of milliseconds.
+    frozen = policy.wait_for_line(r'(\d+) start-up objects frozen out of the garbage collector')
+    assert int(frozen.group(1)) > 50_000  # torch, numpy and rclpy are in it
+
+
 def test_diagnostics_say_where_a_scans_time_goes(policy, ros_node):
     probe = Probe(ros_node)
     probe.wait_driving()

@@ -7,12 +7,18 @@ stops at the next look at it (within 0.1 s), the node's ``on_exit()`` (or ``on_s
 the policy's final zero command) runs while publishers still work, then the node is destroyed.
 A lifecycle node names its hook ``on_exit``: ``on_shutdown`` is its shutdown transition.
 
+Once the node is built, everything made so far (torch, numpy, rclpy, the weights: ~180,000
+objects) is frozen out of the garbage collector (``gc.freeze``): a full collection otherwise
+walks all of them, 45-50 ms holding the GIL on an idle core here and longer beside a learner,
+and the control timer waits that long (BENCHMARKS.md, "Control loop over DDS").
+
 ``-h`` / ``--help`` anywhere on the command line (``--ros-args --help`` too) prints what the node
 does and its parameters from its params file, and exits before rclpy is initialised: no node,
 no DDS participant, no file.
 """
 
 from contextlib import contextmanager
+import gc
 import inspect
 import signal
 import sys
@@ -167,6 +173,9 @@ def spin_node(node_factory, args=None, name=None, section=None) -> int:
     try:
         with flagging_signals() as stop:
             node = node_factory()
+            gc.freeze()
+            node.get_logger().info(f'{gc.get_freeze_count()} start-up objects frozen out of the '
+                                   'garbage collector')
             spin_until_stopped(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
