@@ -3,10 +3,10 @@ The robot's batch-1 decision in numpy: :meth:`MACNPolicy.act`'s step, a few time
 
 On the robot the policy decides once per scan, 10-50 times a second, for one sequence. There
 the cost of a torch step is its dispatch, not its arithmetic: about 130 small ops at batch 1,
-each through the dispatcher, which between two scans falls out of the CPU's caches (measured in
-BENCHMARKS.md, "Control loop over DDS": the same traced step takes 0.65 ms called back to back
-and 1.3 ms called every 20 ms). numpy runs the same arithmetic through a much shorter path per
-op, and this module shapes it to need fewer ops than the torch model:
+each through the dispatcher, which between two scans falls out of the CPU's caches (measured by
+``bench/model_latency.py``, BENCHMARKS.md: the traced ``ma_ac_ar`` step takes 0.82 ms called back
+to back and 2.15 ms called every 20 ms; this one 0.53 and 1.26 ms). numpy runs the same
+arithmetic through a much shorter path per op, and this module shapes it to need fewer ops:
 
 * both 3x3 convolutions and every VI backup (paper §III.A, eq. (15)) are one matrix product
   over a fixed strided view of a zero-padded buffer (the ``3 x 3`` neighbourhoods of every
