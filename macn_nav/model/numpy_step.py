@@ -31,9 +31,9 @@ from typing import NamedTuple, Optional
 from macn_nav.model.config import ModelError
 from macn_nav.model.memory import (DNCState, LSTMState, MemoryState, NORM_FLOOR, READ_MODES,
                                    USAGE_FLOOR)
+from macn_nav.model.policy import map_state
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
-import torch
 
 SOFTPLUS_LINEAR_ABOVE = 20.0
 """``softplus(x) = x`` above this, as torch's ``threshold`` (its default, 20)."""
@@ -162,12 +162,12 @@ class NumpyStep:
                        np.zeros((1, self.rows + 2, self.columns + 2), np.float32)]
         self.windows = [_neighbourhoods(padded) for padded in self.padded]
         self.cells = cells
-        self.zero_state = _map(lambda tensor: tensor.numpy(), policy.initial_state(1))
+        self.zero_state = map_state(lambda tensor: tensor.numpy(), policy.initial_state(1))
         self.generator = np.random.default_rng()
 
     def initial_state(self):
         """Return the all-zero state of one sequence (the policy's zero state, in numpy)."""
-        return _map(np.copy, self.zero_state)
+        return map_state(np.copy, self.zero_state)
 
     def decide(self, scan: np.ndarray, state, episode_start: bool = False, greedy: bool = False,
                generator: Optional[np.random.Generator] = None) -> Decision:
@@ -300,10 +300,3 @@ class NumpyStep:
         output = np.concatenate((hidden, read_vectors.reshape(-1)))
         return output, DNCState(LSTMState(hidden[None], cell[None]),
                                 MemoryState(*(array[None] for array in access)))
-
-
-def _map(function, state):
-    """Apply ``function`` to every array of a (nested) NamedTuple state."""
-    if isinstance(state, (torch.Tensor, np.ndarray)):
-        return function(state)
-    return type(state)(*(_map(function, field) for field in state))

@@ -41,8 +41,8 @@ RecurrentState = Union[LSTMState, DNCState]
 
 
 def map_state(function, state):
-    """Apply ``function`` to every tensor of a (nested) NamedTuple state."""
-    if isinstance(state, torch.Tensor):
+    """Apply ``function`` to every tensor (or numpy array) of a (nested) NamedTuple state."""
+    if isinstance(state, (torch.Tensor, np.ndarray)):
         return function(state)
     return type(state)(*(map_state(function, field) for field in state))
 
