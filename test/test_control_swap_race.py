@@ -9,6 +9,12 @@ import torch
 from test_control import weights  # noqa: I100 - test helper module
 
 DECISIONS = 400
+"""Decisions at least; more until the swapper has swapped :data:`SWAPS` times."""
+
+SWAPS = 10
+
+MAX_DECISIONS = 50_000
+"""Give up there: a swapper that cannot get between decisions at all is a failure."""
 
 
 def replay(weights_by_version, inputs, steps):
@@ -41,20 +47,22 @@ def test_every_decision_is_computed_by_the_weights_it_names_with_their_own_memor
 
     swapper = threading.Thread(target=swap_forever)
     rng = np.random.default_rng(0)
-    inputs = rng.uniform(0.0, 1.0, size=(DECISIONS, 100)).astype(np.float32)
-    steps, swaps_before, swaps_after = [], [], []
+    inputs, steps, swaps_before, swaps_after = [], [], [], []
     swapper.start()
     try:
-        for model_input in inputs:
+        # How often the swapper gets the lock between two decisions depends on the machine:
+        # decide until it has swapped enough, not for a fixed time.
+        while (len(steps) < DECISIONS or swaps_done[0] < SWAPS) and len(steps) < MAX_DECISIONS:
+            inputs.append(rng.uniform(0.0, 1.0, 100).astype(np.float32))
             swaps_before.append(swaps_done[0])
-            steps.append(controller.decide(model_input))
+            steps.append(controller.decide(inputs[-1]))
             swaps_after.append(swaps_done[0])
     finally:
         stop.set()
         swapper.join()
 
-    assert swaps_done[0] >= 10, 'the stress test did not swap often enough to mean anything'
-    for index in range(1, DECISIONS):
+    assert swaps_done[0] >= SWAPS, 'the stress test did not swap often enough to mean anything'
+    for index in range(1, len(steps)):
         if swaps_before[index] > swaps_after[index - 1]:  # a swap ended between two decisions
             assert steps[index].episode_start, f'decision {index} after a swap kept the memory'
         if swaps_after[index - 1] > swaps_before[index - 1]:  # one ended during a decision
