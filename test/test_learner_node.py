@@ -230,6 +230,8 @@ def test_a_live_run_on_a_params_file_is_reproduced_from_its_bag_with_the_same_fi
                      '--output-dir', tmp_path / 'replay') == 0
     replay = load_training_state(tmp_path / 'replay' / 'learner_state.safetensors')
     assert replay.counters == live.counters and weights_equal(live, replay)
+    learned, _ = load_checkpoint(tmp_path / 'replay' / 'learned.safetensors')
+    assert weights_equal(live, replay._replace(policy=learned))
     # The file's settings made the difference: the defaults learn other weights.
     assert learn_bag(tmp_path / 'bag', '--checkpoint', checkpoint, '--output-dir',
                      tmp_path / 'defaults', '--gate-episodes', '1') == 0

@@ -233,6 +233,20 @@ def test_nothing_is_published_before_k_episodes_of_the_initial_weights(tmp_path,
     assert tuner.learn_next().publication.version == 'sim-v1+ft1'
 
 
+def test_the_learned_weights_are_saved_under_one_name(tmp_path, initial):
+    tuner = FineTuner(LearnerStore(tmp_path / 'run'), CONFIG, initial)
+    for episode in (1, 2, 3):  # a frozen run's episodes: the candidates never drive
+        tuner.enqueue(run_episode(assembler(), 5, episode=episode)[0])
+        tuner.learn_next()
+    assert tuner.counters['trained_episodes'] == 3
+    policy, meta = load_checkpoint(tuner.save_learned())
+    assert same_weights(weights_of(policy), weights_of(tuner.policy))
+    newest = load_checkpoint(tuner.gate.checkpoint_of(tuner.version))[0]
+    assert same_weights(weights_of(policy), weights_of(newest))
+    assert meta.provenance['version'] == 'sim-v1+learned3'
+    assert meta.provenance['parent'] == tuner.version == 'sim-v1+ft3'
+
+
 def test_non_finite_reward_skips_the_update_and_publishes_nothing(tmp_path, initial):
     config = LearnerConfig(a2c=CONFIG.a2c, goal_reward=float('nan'), gate=CONFIG.gate)
     tuner = FineTuner(LearnerStore(tmp_path / 'run'), config, initial)

@@ -24,7 +24,8 @@ class LearnerStore:
 
     ``learner_state.safetensors`` (weights, Adam state, counters, gate), ``pending.npz``
     (finished episodes not learned from yet), ``checkpoints/ftNNNN.safetensors`` (each published
-    version), ``best.safetensors`` (the last good weights) and ``episodes.jsonl`` (one line per
+    version), ``best.safetensors`` (the last good weights), ``learned.safetensors`` (the weights
+    after the newest episode, written by ``macn_learn_bag``) and ``episodes.jsonl`` (one line per
     episode: version, outcome, reward, actions and scan stamps, whether it was trained on,
     the learning's wall time and the episodes queued behind it).
     Every file but the append-only log is replaced atomically
@@ -38,6 +39,7 @@ class LearnerStore:
         self.state = self.directory / 'learner_state.safetensors'
         self.pending = self.directory / 'pending.npz'
         self.best = self.directory / 'best.safetensors'
+        self.learned = self.directory / 'learned.safetensors'
         self.log = self.directory / 'episodes.jsonl'
 
     def checkpoint(self, number: int) -> Path:

@@ -257,16 +257,29 @@ class FineTuner:
         self.counters['transitions'] += len(episode.actions)
         return results
 
+    def save_weights(self, path, version: str) -> Path:
+        """Save the weights being trained as a checkpoint named ``version`` (atomically)."""
+        provenance = dict(self.meta.provenance, version=version, parent=self.version,
+                          finetune_updates=self.counters['updates'],
+                          finetune_episodes=self.counters['episodes'])
+        return save_checkpoint(path, self.policy, CheckpointMeta(
+            self.meta.action_set, self.meta.scan_spec, provenance))
+
+    def save_learned(self) -> Path:
+        """
+        Save the weights after the newest learned episode as the store's ``learned`` file.
+
+        ``macn_learn_bag``'s result under one name, however many candidates were published
+        (the newest published checkpoint when the last episode's updates were published).
+        """
+        return self.save_weights(self.store.learned,
+                                 f'{self.base_version}+learned{self.counters["episodes"]}')
+
     def _publish(self) -> Publication:
         self.counters['published'] += 1
         number = self.counters['published']
         version = f'{self.base_version}+ft{number}'
-        provenance = dict(self.meta.provenance, version=version, parent=self.version,
-                          finetune_updates=self.counters['updates'],
-                          finetune_episodes=self.counters['episodes'])
-        path = save_checkpoint(self.store.checkpoint(number), self.policy,
-                               CheckpointMeta(self.meta.action_set, self.meta.scan_spec,
-                                              provenance))
+        path = self.save_weights(self.store.checkpoint(number), version)
         self.version = version
         self.gate.candidates.append((version, str(path)))
         return Publication(str(path), version, 'update')

@@ -196,7 +196,8 @@ def bag_main(argv=None):
                         'and torch_threads; the flags below override them')
     parser.add_argument('--checkpoint', help='the weights the recorded run started with '
                         "(default: the config's checkpoint; empty: the shipped circuit weights)")
-    parser.add_argument('--output-dir', required=True, help='learner files, resumed if present')
+    parser.add_argument('--output-dir', required=True, help='learner files, resumed if present; '
+                        'the learned weights go to learned.safetensors there')
     parser.add_argument('--goal-reward', type=float)
     parser.add_argument('--gate-episodes', type=int)
     parser.add_argument('--torch-threads', type=int,
@@ -223,10 +224,12 @@ def bag_main(argv=None):
                   file=sys.stderr)
         for result in learn_from_bag(args.bag, tuner):
             print(result.note, flush=True)
+        learned = tuner.save_learned()
     except (LearningError, CheckpointError, BagError, OSError) as error:
         print(f'macn_learn_bag: {error}', file=sys.stderr)
         return 2
-    print(f'weights {tuner.version}, best {tuner.gate.good_version}; counters {tuner.counters}')
+    print(f'weights {tuner.version}, best {tuner.gate.good_version}; learned weights in '
+          f'{learned}; counters {tuner.counters}')
     return 0
 
 
