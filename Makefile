@@ -18,6 +18,7 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --disable-pip-version-check -q -r requirements.txt
 	$(BIN)/pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	$(BIN)/python -c 'from macn_nav.model.step_kernels import compile_kernels; compile_kernels()'
 	touch $(STAMP)
 
 # Ray, for macn_sweep: installed by `make test` (its tests need it), not by `make demo`.

@@ -22,6 +22,8 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    (``taskset``) beside a ``yes`` hog pinned to the same core, for the whole run.
 7. ``--policy-core N`` / ``--learner-core M`` pin the two nodes (``taskset``), so that the
    learner updates on the other core; ``policy_cpus_*`` and ``learner_cpus`` record where each ran.
+8. ``--learner-idle`` runs ``learner_node`` in Linux's ``SCHED_IDLE`` class (``chrt --idle 0``):
+   the scheduler gives it a core only when nothing else wants one.
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -168,7 +170,7 @@ def measure_jitter(probe, spec, periods, rng):
     return jitter, probe_stalled, stalls, stage_medians(stages), stop - last_scan
 
 
-def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None):
+def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None, idle=False):
     """Start a ``learner_node`` with ``episodes`` queued; returns it once it is learning."""
     from macn_nav.finetune.config import episode_rewards, LearnerConfig
     from macn_nav.finetune.episodes import EpisodeData
@@ -183,7 +185,7 @@ def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=Non
             tuner.version, outcome, rng.random((steps, 100), dtype=np.float32), None,
             rng.integers(0, tuner.policy.action_count, steps), np.zeros((steps, 2), np.int64),
             episode_rewards(steps, outcome, LearnerConfig()), None))
-    learner = NodeProcess(pinned(core) + [
+    learner = NodeProcess(pinned(core) + (['chrt', '--idle', '0'] if idle else []) + [
         sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
         '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}'],
         domain, name='learner_node')
@@ -256,7 +258,8 @@ def run_modes(domain, args, spec, rng, work, results):
                 if phase:
                     learner = start_learning(domain, args.checkpoint,
                                              args.learner_episodes, args.learner_steps,
-                                             work / mode, rng, args.learner_core)
+                                             work / mode, rng, args.learner_core,
+                                             args.learner_idle)
                     results['learner_cpus'] = sorted(
                         os.sched_getaffinity(learner.process.pid))
                 measure(probe, spec, args, rng, mode, phase, results)
@@ -285,6 +288,8 @@ def main():
                         help='pin the policy node to this core beside a CPU hog on it')
     parser.add_argument('--policy-core', type=int, choices=cores, help='pin the policy node')
     parser.add_argument('--learner-core', type=int, choices=cores, help='pin learner_node')
+    parser.add_argument('--learner-idle', action='store_true',
+                        help="run learner_node in Linux's SCHED_IDLE class (chrt --idle 0)")
     args = parser.parse_args()
     if args.starve_core is not None:
         if args.policy_core not in (None, args.starve_core):

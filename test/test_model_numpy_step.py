@@ -5,6 +5,7 @@ import warnings
 from macn_nav.model import build_policy, ModelConfig, ModelError
 from macn_nav.model.numpy_step import NumpyStep
 from macn_nav.model.policy import map_state
+from macn_nav.model.step_kernels import compile_kernels, memory_step, value_iteration
 from macn_nav.model.traced import eager_step
 import numpy as np
 import pytest
@@ -141,3 +142,13 @@ def test_non_finite_weights_give_non_finite_outputs_without_warnings():
         warnings.simplefilter('error')
         decision = step.decide(scans(1)[0], step.initial_state())
     assert not np.all(np.isfinite(decision.probabilities))
+
+
+def test_compiling_ahead_covers_every_kernel_call_of_the_step():
+    compile_kernels()
+    compiled = {kernel: list(kernel.signatures) for kernel in (value_iteration, memory_step)}
+    step = NumpyStep(build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval())
+    state = step.initial_state()
+    for scan in scans(3, seed=5):
+        state = step.decide(scan, state).state
+    assert {kernel: list(kernel.signatures) for kernel in compiled} == compiled

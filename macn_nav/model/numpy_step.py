@@ -4,15 +4,14 @@ The robot's batch-1 decision in numpy: :meth:`MACNPolicy.act`'s step, a few time
 On the robot the policy decides once per scan, 10-50 times a second, for one sequence. There
 the cost of a torch step is its dispatch, not its arithmetic: about 130 small ops at batch 1,
 each through the dispatcher, which between two scans falls out of the CPU's caches (measured by
-``bench/model_latency.py``, BENCHMARKS.md: the traced ``ma_ac_ar`` step takes 0.82 ms called back
-to back and 2.15 ms called every 20 ms; this one 0.53 and 1.26 ms). numpy runs the same
-arithmetic through a much shorter path per op, and this module shapes it to need fewer ops:
+``bench/model_latency.py``, BENCHMARKS.md). This step needs few calls:
 
-* both 3x3 convolutions and every VI backup (paper §III.A, eq. (15)) are one matrix product
-  over a fixed strided view of a zero-padded buffer (the ``3 x 3`` neighbourhoods of every
-  cell), which the step writes its input into; no im2col is built,
-* the LSTM controller and the DNC memory (:mod:`macn_nav.model.memory`, its equations in the
-  same order) on unbatched vectors.
+* both 3x3 convolutions are one matrix product each over a fixed strided view of a
+  zero-padded buffer (the ``3 x 3`` neighbourhoods of every cell), which the step writes its
+  input into; no im2col is built,
+* the VI backups (paper §III.A, eq. (15)) and the DNC memory (:mod:`macn_nav.model.memory`,
+  its equations in the same order) are one compiled call each
+  (:mod:`macn_nav.model.step_kernels`), the LSTM controller and the heads numpy on vectors.
 
 It reads the policy's parameters through numpy views of their storage, so a ``load_state_dict``
 into the module (what the node's weight swaps do) is seen by the next decision. Outputs equal
@@ -29,14 +28,11 @@ State is the policy's own :class:`LSTMState` / :class:`DNCState` with numpy arra
 from typing import NamedTuple, Optional
 
 from macn_nav.model.config import ModelError
-from macn_nav.model.memory import (DNCState, LSTMState, MemoryState, NORM_FLOOR, READ_MODES,
-                                   USAGE_FLOOR)
+from macn_nav.model.memory import DNCState, LSTMState, MemoryState
 from macn_nav.model.policy import map_state
+from macn_nav.model.step_kernels import memory_step, value_iteration
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
-
-SOFTPLUS_LINEAR_ABOVE = 20.0
-"""``softplus(x) = x`` above this, as torch's ``threshold`` (its default, 20)."""
 
 
 class Decision(NamedTuple):
@@ -64,11 +60,6 @@ def _softmax(x):
     return shifted / shifted.sum(axis=-1, keepdims=True)
 
 
-def _softplus(x):
-    return np.where(x > SOFTPLUS_LINEAR_ABOVE, x,
-                    np.log1p(np.exp(np.minimum(x, SOFTPLUS_LINEAR_ABOVE))))
-
-
 def _neighbourhoods(padded: np.ndarray) -> np.ndarray:
     """
     ``(C, H + 2, W + 2)`` zero-padded -> read-only view ``(C, 3, 3, H, W)`` of it.
@@ -81,24 +72,6 @@ def _neighbourhoods(padded: np.ndarray) -> np.ndarray:
     stride_c, stride_y, stride_x = padded.strides
     return as_strided(padded, (channels, 3, 3, rows - 2, columns - 2),
                       (stride_c, stride_y, stride_x, stride_y, stride_x), writeable=False)
-
-
-def _content_weights(memory, keys, strengths):
-    """``C(M, k, beta)``: ``(N, W)``, ``(K, W)``, ``(K,)`` -> ``(K, N)``."""
-    memory_unit = memory / (np.sqrt((memory * memory).sum(axis=-1, keepdims=True)) + NORM_FLOOR)
-    keys_unit = keys / (np.sqrt((keys * keys).sum(axis=-1, keepdims=True)) + NORM_FLOOR)
-    return _softmax((keys_unit @ memory_unit.T) * strengths[:, None])
-
-
-def _allocation_weights(usage):
-    """Allocation ``a`` from usage ``u`` ``(N,)``; ties go to the lower slot index."""
-    usage = USAGE_FLOOR + (1.0 - USAGE_FLOOR) * usage
-    order = np.argsort(usage, kind='stable')
-    sorted_usage = usage[order]
-    before = np.cumprod(np.concatenate(([1.0], sorted_usage[:-1])).astype(np.float32))
-    allocation = np.empty_like(usage)
-    allocation[order] = (1.0 - sorted_usage) * before
-    return allocation
 
 
 class NumpyStep:
@@ -122,7 +95,6 @@ class NumpyStep:
         self.vi_actions, self.vi_iterations = config.vi_actions, config.vi_iterations
         self.vi_discount = np.float32(config.vi_discount)
         self.value_pool = config.value_pool
-        self.heads, self.word = config.read_heads, config.word_size
         channels = config.encoder_channels
         cells = self.rows * self.columns
 
@@ -145,25 +117,24 @@ class NumpyStep:
                                 ('weight_ih', 'weight_hh', 'bias_ih', 'bias_hh'))
         if self.memory:
             self.interface = (weight('core.interface.weight'), weight('core.interface.bias'))
-            self.off_diagonal = 1.0 - np.eye(config.memory_slots, dtype=np.float32)
-            # The flat interface's [keys | strengths | gates | read modes], as parse_interface.
-            bounds = np.cumsum([0, self.heads * self.word + 2 * self.word, self.heads + 1,
-                                self.word + self.heads + 2, self.heads * READ_MODES])
-            self.interface_split = tuple(zip(bounds[:-1], bounds[1:]))
         self.dense = (weight('dense.0.weight'), weight('dense.0.bias'))
         self.critic_dense = ((weight('critic_dense.0.weight'), weight('critic_dense.0.bias'))
                              if policy.critic_dense is not None else None)
         self.actor = (weight('actor.weight'), weight('actor.bias'))
         self.critic = (weight('critic.weight'), weight('critic.bias'))
 
-        # Zero-padded inputs of the two convolutions and of the VI backups, and their views.
+        # Zero-padded inputs of the two convolutions and their views; the VI's scratch.
         self.padded = [np.zeros((1, self.rows + 2, self.columns + 2), np.float32),
-                       np.zeros((channels, self.rows + 2, self.columns + 2), np.float32),
-                       np.zeros((1, self.rows + 2, self.columns + 2), np.float32)]
+                       np.zeros((channels, self.rows + 2, self.columns + 2), np.float32)]
         self.windows = [_neighbourhoods(padded) for padded in self.padded]
+        self.values = np.zeros((self.rows, self.columns), np.float32)
+        self.padded_values = np.zeros((self.rows + 2, self.columns + 2), np.float32)
         self.cells = cells
         self.zero_state = map_state(lambda tensor: tensor.numpy(), policy.initial_state(1))
         self.generator = np.random.default_rng()
+        # The compiled kernels load (or compile) on their first call: here, not at a first scan.
+        with np.errstate(all='ignore'):
+            self.step(np.zeros(self.beams, np.float32), self.initial_state())
 
     def initial_state(self):
         """Return the all-zero state of one sequence (the policy's zero state, in numpy)."""
@@ -236,19 +207,10 @@ class NumpyStep:
         kernel = _softmax((weight @ features + bias).reshape(self.vi_actions, 9))
         kernel *= self.vi_discount
         weight, bias = self.reward_map
-        reward = (weight @ flat_map + bias).reshape(cells)
-        # V_0 = 0; each backup: Q = R + gamma sum f V (one product), V = max_a Q.
-        padded, window = self.padded[2], self.windows[2]
-        values = padded[0, 1:-1, 1:-1]
-        values[:] = 0.0
-        for _ in range(self.vi_iterations):
-            q_values = kernel @ window.reshape(9, cells)
-            q_values += reward
-            values[:] = q_values.max(axis=0).reshape(rows, columns)
-        pool = self.value_pool
-        local = values[:rows // pool * pool, :columns // pool * pool].reshape(
-            rows // pool, pool, columns // pool, pool).max(axis=(1, 3))
-        return features, np.concatenate((features, local.reshape(-1)))
+        reward = (weight @ flat_map + bias).reshape(rows, columns)
+        local = value_iteration(kernel, reward, self.vi_iterations, self.value_pool,
+                                self.values, self.padded_values)
+        return features, np.concatenate((features, local))
 
     def _lstm(self, inputs, hidden, cell):
         weight_ih, weight_hh, bias_ih, bias_hh = self.controller
@@ -264,39 +226,8 @@ class NumpyStep:
         access = MemoryState(*(array[0] for array in state.access))
         hidden, cell = self._lstm(np.concatenate((inputs, access.read_vectors.reshape(-1))),
                                   state.controller.hidden[0], state.controller.cell[0])
-        heads, word = self.heads, self.word
         weight, bias = self.interface
-        flat = weight @ hidden + bias
-        keys, strengths, gates, modes = (flat[start:end] for start, end in self.interface_split)
-        strengths = 1.0 + _softplus(strengths)
-        gates = _sigmoid(gates)
-        read_keys = keys[:heads * word].reshape(heads, word)
-        write_key = keys[heads * word:heads * word + word]
-        write_vector = keys[heads * word + word:]
-        erase, free_gates = gates[:word], gates[word:word + heads]
-        allocation_gate, write_gate = gates[word + heads], gates[word + heads + 1]
-        read_modes = _softmax(modes.reshape(heads, READ_MODES))
-
-        # The equations of macn_nav.model.memory, in its order.
-        retention = np.prod(1.0 - free_gates[:, None] * access.read_weights, axis=0)
-        usage = (access.usage + access.write_weights
-                 - access.usage * access.write_weights) * retention
-        write_content = _content_weights(access.memory, write_key[None],
-                                         strengths[heads:])[0]
-        write_weights = write_gate * (allocation_gate * _allocation_weights(usage)
-                                      + (1.0 - allocation_gate) * write_content)
-        column = write_weights[:, None]
-        memory = access.memory * (1.0 - column * erase) + column * write_vector
-        link = ((1.0 - column - write_weights) * access.link
-                + column * access.precedence) * self.off_diagonal
-        precedence = (1.0 - write_weights.sum()) * access.precedence + write_weights
-        read_weights = (read_modes[:, :1] * (access.read_weights @ link)
-                        + read_modes[:, 1:2] * _content_weights(memory, read_keys,
-                                                                strengths[:heads])
-                        + read_modes[:, 2:] * (access.read_weights @ link.T))
-        read_vectors = read_weights @ memory
-        access = MemoryState(memory, usage, link, precedence, write_weights, read_weights,
-                             read_vectors)
-        output = np.concatenate((hidden, read_vectors.reshape(-1)))
+        access = MemoryState(*memory_step(*access[:-1], weight @ hidden + bias))
+        output = np.concatenate((hidden, access.read_vectors.reshape(-1)))
         return output, DNCState(LSTMState(hidden[None], cell[None]),
                                 MemoryState(*(array[None] for array in access)))
