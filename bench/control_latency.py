@@ -23,7 +23,8 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
 7. ``--policy-core N`` / ``--learner-core M`` pin the two nodes (``taskset``), so that the
    learner updates on the other core; ``policy_cpus_*`` and ``learner_cpus`` record where each ran.
 8. ``--learner-idle`` runs ``learner_node`` in Linux's ``SCHED_IDLE`` class (``chrt --idle 0``):
-   the scheduler gives it a core only when nothing else wants one.
+   the scheduler gives it a core only when nothing else wants one; ``--learner-without-scans``
+   remaps its ``scan`` to an unused topic, so the probe's scans reach the policy node alone.
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -170,7 +171,8 @@ def measure_jitter(probe, spec, periods, rng):
     return jitter, probe_stalled, stalls, stage_medians(stages), stop - last_scan
 
 
-def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None, idle=False):
+def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None, idle=False,
+                   scans=True):
     """Start a ``learner_node`` with ``episodes`` queued; returns it once it is learning."""
     from macn_nav.finetune.config import episode_rewards, LearnerConfig
     from macn_nav.finetune.episodes import EpisodeData
@@ -187,7 +189,8 @@ def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=Non
             episode_rewards(steps, outcome, LearnerConfig()), None))
     learner = NodeProcess(pinned(core) + (['chrt', '--idle', '0'] if idle else []) + [
         sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
-        '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}'],
+        '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}']
+        + ([] if scans else ['-r', 'scan:=control_latency_unused_scan']),
         domain, name='learner_node')
     learner.wait_for_line('learning from an episode', timeout=120.0)
     return learner
@@ -259,7 +262,7 @@ def run_modes(domain, args, spec, rng, work, results):
                     learner = start_learning(domain, args.checkpoint,
                                              args.learner_episodes, args.learner_steps,
                                              work / mode, rng, args.learner_core,
-                                             args.learner_idle)
+                                             args.learner_idle, not args.learner_without_scans)
                     results['learner_cpus'] = sorted(
                         os.sched_getaffinity(learner.process.pid))
                 measure(probe, spec, args, rng, mode, phase, results)
@@ -290,6 +293,9 @@ def main():
     parser.add_argument('--learner-core', type=int, choices=cores, help='pin learner_node')
     parser.add_argument('--learner-idle', action='store_true',
                         help="run learner_node in Linux's SCHED_IDLE class (chrt --idle 0)")
+    parser.add_argument('--learner-without-scans', action='store_true',
+                        help="remap learner_node's scan to an unused topic (it learns from its "
+                        'queued episodes all the same)')
     args = parser.parse_args()
     if args.starve_core is not None:
         if args.policy_core not in (None, args.starve_core):

@@ -270,3 +270,17 @@ def load_training_state(path) -> TrainingState:
     policy.train()
     return TrainingState(policy, meta, {'state': state, 'param_groups': optimizer['param_groups']},
                          dict(counters))
+
+
+def weights_version(path, provenance: dict) -> str:
+    """
+    Name a checkpoint's weights: ``provenance['version']`` when set, else its content hash.
+
+    The hash form (``sha256:`` and 12 hex digits of the file) identifies the exact bytes, so two
+    different files never share a version.
+    """
+    version = provenance.get('version') if isinstance(provenance, dict) else None
+    if isinstance(version, str) and version:
+        return version
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return f'sha256:{digest[:12]}'

@@ -15,14 +15,12 @@ module drives from its first scan: loading an update costs a checkpoint read and
 its step, in the loader thread.
 """
 
-import hashlib
 import math
-from pathlib import Path
 import threading
 from typing import NamedTuple, Optional, Tuple
 
 from macn_nav.actions import ActionSet
-from macn_nav.checkpoint import load_checkpoint
+from macn_nav.checkpoint import load_checkpoint, weights_version
 from macn_nav.model.numpy_step import NumpyStep
 from macn_nav.scan import ScanSpec
 import numpy as np
@@ -53,20 +51,6 @@ class Weights(NamedTuple):
 
     step: NumpyStep
     """The batch-1 decision step over ``policy``'s parameters."""
-
-
-def weights_version(path, provenance: dict) -> str:
-    """
-    Name a checkpoint's weights: ``provenance['version']`` when set, else its content hash.
-
-    The hash form (``sha256:`` and 12 hex digits of the file) identifies the exact bytes, so two
-    different files never share a version.
-    """
-    version = provenance.get('version') if isinstance(provenance, dict) else None
-    if isinstance(version, str) and version:
-        return version
-    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    return f'sha256:{digest[:12]}'
 
 
 def load_weights(path) -> Weights:

@@ -1,7 +1,8 @@
 """The batch-1 controller behind policy_node: memory resets, weight swaps, non-finite output."""
 
 from macn_nav.actions import ActionSet
-from macn_nav.control import Controller, load_weights, Weights, weights_version, WeightsError
+from macn_nav.checkpoint import weights_version
+from macn_nav.control import Controller, load_weights, Weights, WeightsError
 from macn_nav.model.numpy_step import NumpyStep
 from macn_nav.model.policy import build_policy
 from macn_nav.scan import ScanSpec

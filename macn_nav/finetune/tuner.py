@@ -20,8 +20,8 @@ import time
 from typing import List, NamedTuple, Optional
 
 from macn_nav.checkpoint import (CheckpointError, CheckpointMeta, load_checkpoint,
-                                 load_training_state, save_checkpoint, save_training_state)
-from macn_nav.control import weights_version
+                                 load_training_state, save_checkpoint, save_training_state,
+                                 weights_version)
 from macn_nav.finetune.config import LearnerConfig, LearningError, recipe_differences
 from macn_nav.finetune.episodes import episode_rollouts, EpisodeData
 from macn_nav.finetune.gate import Gate
