@@ -11,8 +11,8 @@ ones are refused, since the node's parameters were validated against those.
 Decisions run through :class:`macn_nav.model.numpy_step.NumpyStep` over the policy's parameters,
 not :meth:`MACNPolicy.act`: at batch 1, once per scan, torch's per-op dispatch is most of the
 cost of a step (BENCHMARKS.md, "Control loop over DDS"). The numpy step needs no trace, so a new
-module drives from its first scan: loading an update costs a checkpoint read and ~0.4 ms to make
-its step, in the loader thread.
+module drives from its first scan: loading an update costs a checkpoint read and ~0.6 ms to make
+its step (one step taken included), in the loader thread.
 """
 
 import math

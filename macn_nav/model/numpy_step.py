@@ -203,7 +203,7 @@ class NumpyStep:
         weight, bias = self.features
         features = np.tanh(weight @ flat_map.reshape(-1) + bias)
         weight, bias = self.transition
-        # gamma f(s' | s, a), (A, 9) in (dy, dx) order; R_bar (H * W,).
+        # gamma f(s' | s, a), (A, 9) in (dy, dx) order; R_bar (H, W).
         kernel = _softmax((weight @ features + bias).reshape(self.vi_actions, 9))
         kernel *= self.vi_discount
         weight, bias = self.reward_map
