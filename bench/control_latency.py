@@ -22,9 +22,12 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    (``taskset``) beside a ``yes`` hog pinned to the same core, for the whole run.
 7. ``--policy-core N`` / ``--learner-core M`` pin the two nodes (``taskset``), so that the
    learner updates on the other core; ``policy_cpus_*`` and ``learner_cpus`` record where each ran.
+   ``--probe-core N`` pins this process, which stands for the robot's lidar and motor drivers
+   (``probe_cpus``): on a robot those share the control path's core, not the learner's.
 8. ``--learner-idle`` runs ``learner_node`` in Linux's ``SCHED_IDLE`` class (``chrt --idle 0``):
    the scheduler gives it a core only when nothing else wants one; ``--learner-without-scans``
-   remaps its ``scan`` to an unused topic, so the probe's scans reach the policy node alone.
+   remaps its ``scan`` to an unused topic, so the probe's scans reach the policy node alone;
+   ``--learner-listening`` starts it with nothing queued (DDS traffic, no update).
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -173,7 +176,11 @@ def measure_jitter(probe, spec, periods, rng):
 
 def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None, idle=False,
                    scans=True):
-    """Start a ``learner_node`` with ``episodes`` queued; returns it once it is learning."""
+    """
+    Start a ``learner_node`` with ``episodes`` queued; returns it once it is learning.
+
+    With none queued it only listens (its subscriptions, no update); returned once ready.
+    """
     from macn_nav.finetune.config import episode_rewards, LearnerConfig
     from macn_nav.finetune.episodes import EpisodeData
     from macn_nav.finetune.store import LearnerStore
@@ -192,7 +199,8 @@ def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=Non
         '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}']
         + ([] if scans else ['-r', 'scan:=control_latency_unused_scan']),
         domain, name='learner_node')
-    learner.wait_for_line('learning from an episode', timeout=120.0)
+    learner.wait_for_line('learning from an episode' if episodes else 'learner ready',
+                          timeout=120.0)
     return learner
 
 
@@ -260,13 +268,14 @@ def run_modes(domain, args, spec, rng, work, results):
             for phase in phases:
                 if phase:
                     learner = start_learning(domain, args.checkpoint,
+                                             0 if args.learner_listening else
                                              args.learner_episodes, args.learner_steps,
                                              work / mode, rng, args.learner_core,
                                              args.learner_idle, not args.learner_without_scans)
                     results['learner_cpus'] = sorted(
                         os.sched_getaffinity(learner.process.pid))
                 measure(probe, spec, args, rng, mode, phase, results)
-                if learner is not None:
+                if learner is not None and not args.learner_listening:
                     done = learned_seconds(work / mode)
                     results[f'learner_busy_{mode}'] = bool(done.size < args.learner_episodes)
         finally:
@@ -291,8 +300,14 @@ def main():
                         help='pin the policy node to this core beside a CPU hog on it')
     parser.add_argument('--policy-core', type=int, choices=cores, help='pin the policy node')
     parser.add_argument('--learner-core', type=int, choices=cores, help='pin learner_node')
+    parser.add_argument('--probe-core', type=int, choices=cores,
+                        help="pin this process, the probe that stands for the robot's lidar "
+                        'and motor drivers (its DDS threads too)')
     parser.add_argument('--learner-idle', action='store_true',
                         help="run learner_node in Linux's SCHED_IDLE class (chrt --idle 0)")
+    parser.add_argument('--learner-listening', action='store_true',
+                        help='start learner_node with nothing queued: it subscribes and '
+                        'receives everything, and never updates')
     parser.add_argument('--learner-without-scans', action='store_true',
                         help="remap learner_node's scan to an unused topic (it learns from its "
                         'queued episodes all the same)')
@@ -301,12 +316,16 @@ def main():
         if args.policy_core not in (None, args.starve_core):
             parser.error('--starve-core pins the policy node: --policy-core must be the same')
         args.policy_core = args.starve_core
+    if args.probe_core is not None:  # before the ROS threads exist, so that they inherit it
+        os.sched_setaffinity(0, {args.probe_core})
     from macn_nav.scan import ScanSpec
     spec, rng = ScanSpec(), np.random.default_rng(args.seed)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     lease = DomainLease()
     os.environ['ROS_DOMAIN_ID'] = str(lease.domain_id)
-    results = {'benchmark': 'control_latency', 'seed': args.seed}
+    results = {'benchmark': 'control_latency', 'seed': args.seed,
+               'probe_cpus': sorted(os.sched_getaffinity(0)),
+               'learner_listening': args.learner_listening}
     work = Path(tempfile.mkdtemp(prefix='control_latency_'))
     hog = None
     if args.starve_core is not None:

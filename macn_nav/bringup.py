@@ -14,6 +14,8 @@ managed node through configure and activate, and :func:`stop` ends them (SIGINT,
 
 from dataclasses import dataclass
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -145,7 +147,7 @@ class RobotConfigError(ValueError):
 
 
 ROBOT_KEYS = {'checkpoint': str, 'managed': bool, 'learner': bool, 'record': str,
-              'log_dir': str, 'remap': dict}
+              'log_dir': str, 'remap': dict, 'control_cpus': str, 'learner_cpus': str}
 
 
 @dataclass(frozen=True)
@@ -173,6 +175,43 @@ class RobotConfig:
     remap: Tuple[Tuple[str, str], ...] = ()
     """``(from, to)`` topic remaps, given to every node."""
 
+    control_cpus: str = ''
+    """CPUs of ``policy_node`` (a ``taskset`` list: ``'0'``, ``'0,2'``, ``'0-1'``); '': any.
+
+    The control path's core: the lidar and base drivers belong there too, the learner elsewhere
+    (BENCHMARKS.md, "Control loop over DDS": so pinned, an updating learner on the other core
+    moved the scan -> decision p99 by 1.1x instead of 1.7x)."""
+
+    learner_cpus: str = ''
+    """CPUs of ``learner_node`` (a ``taskset`` list); '': any."""
+
+
+def parse_cpus(text: str) -> Tuple[int, ...]:
+    """
+    Read a ``taskset -c`` CPU list (``'0'``, ``'0,2'``, ``'1-3'``) into sorted CPU numbers.
+
+    :raises ValueError: not such a list, or it names a CPU this process may not use.
+    """
+    cpus = set()
+    for part in text.split(','):
+        match = re.fullmatch(r'(\d+)(?:-(\d+))?', part.strip())
+        if match is None:
+            raise ValueError(f'{text!r} is not a CPU list such as 0, 0,2 or 0-1')
+        low, high = int(match.group(1)), int(match.group(2) or match.group(1))
+        if high < low:
+            raise ValueError(f'{text!r}: the range {part.strip()} is empty')
+        cpus.update(range(low, high + 1))
+    available = os.sched_getaffinity(0)
+    if not cpus <= available:
+        raise ValueError(f'{text!r} names CPUs {sorted(cpus - available)} that this machine '
+                         f'does not give this process (it may use {sorted(available)})')
+    return tuple(sorted(cpus))
+
+
+def pinned(cpus: str, argv: list) -> list:
+    """``argv`` run on ``cpus`` (through ``taskset``, which execs it: the same pid); '': as is."""
+    return ['taskset', '-c', cpus] + argv if cpus else argv
+
 
 def load_robot_config(path) -> RobotConfig:
     """Read a robot YAML; raises :class:`RobotConfigError` with the reason."""
@@ -196,6 +235,15 @@ def load_robot_config(path) -> RobotConfig:
     for node in ROBOT_NODES:
         if node in data and not isinstance((data[node] or {}).get('ros__parameters'), dict):
             raise RobotConfigError(f'{path}: {node} has no ros__parameters: mapping')
+    for key in ('control_cpus', 'learner_cpus'):
+        if settings.get(key):
+            try:
+                parse_cpus(settings[key])
+            except ValueError as error:
+                raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key}: {error}') from None
+            if shutil.which('taskset') is None:
+                raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key} needs taskset '
+                                       '(util-linux), which is not on the PATH')
     values = {key: value for key, value in settings.items() if key != 'remap'}
     return RobotConfig(path=os.path.abspath(path), remap=tuple(remap.items()), **values)
 
@@ -215,11 +263,11 @@ def robot_commands(config: RobotConfig):
     weights = ['-p', f'checkpoint:={config.checkpoint}'] if config.checkpoint else []
     policy = 'macn_nav.nodes.managed_policy_node' if config.managed else \
         'macn_nav.nodes.policy_node'
-    commands = [('policy_node', python + [policy] + ros + weights),
+    commands = [('policy_node', pinned(config.control_cpus, python + [policy] + ros + weights)),
                 ('goal_checker', python + ['macn_nav.nodes.goal_checker'] + ros)]
     if config.learner:
-        commands.append(('learner_node', python + ['macn_nav.nodes.learner_node'] + ros +
-                         weights))
+        commands.append(('learner_node', pinned(config.learner_cpus, python + [
+            'macn_nav.nodes.learner_node'] + ros + weights)))
     if config.record:
         commands.append(('recorder', python + ['macn_nav.cli.bag', 'record', '-o',
                                                config.record, *recorded_topics(config.remap)]))

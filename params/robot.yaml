@@ -9,6 +9,9 @@ macn_robot:
     learner: false             # true: also learner_node (on-robot fine-tuning, its section below)
     record: ''                 # bag directory of macn_bag record; '' = no recording
     log_dir: runs/robot_logs   # each node's log: <log_dir>/<node>.log
+    control_cpus: ''           # CPUs of policy_node, a taskset list ('0'); '' = any. Run the
+                               # lidar and base drivers there too (taskset -c 0 ros2 launch ...)
+    learner_cpus: ''           # CPUs of learner_node ('1'): its updates off the control core
     remap:                     # topic remaps given to every node (from: to)
       scan: /scan              # the lidar
       cmd_vel: /cmd_vel        # the base (diff_drive_controller: /diff_drive_controller/cmd_vel)

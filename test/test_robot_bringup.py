@@ -59,10 +59,15 @@ def test_the_shipped_yaml_starts_the_policy_and_the_goal_checker():
 
 
 def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
+    last = str(max(os.sched_getaffinity(0)))
     path = write_config(tmp_path / 'robot.yaml', checkpoint='/w/ft.safetensors', managed=True,
-                        learner=True, record=str(tmp_path / 'bag'))
+                        learner=True, record=str(tmp_path / 'bag'), control_cpus='0',
+                        learner_cpus=last)
     commands = dict(robot_commands(load_robot_config(path)))
     assert list(commands) == ['policy_node', 'goal_checker', 'learner_node', 'recorder']
+    assert commands['policy_node'][:4] == ['taskset', '-c', '0', sys.executable]
+    assert commands['learner_node'][:4] == ['taskset', '-c', last, sys.executable]
+    assert all(commands[name][0] == sys.executable for name in ('goal_checker', 'recorder'))
     assert 'macn_nav.nodes.managed_policy_node' in commands['policy_node']
     for name in ('policy_node', 'learner_node'):
         argv = commands[name]
@@ -80,6 +85,10 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
     ('macn_robot: {ros__parameters: {learnr: true}}\n', "unknown macn_robot keys ['learnr']"),
     ('macn_robot: {ros__parameters: {learner: 1}}\n', 'macn_robot.learner must be a bool'),
     ('macn_robot: {ros__parameters: {remap: {scan: 3}}}\n', 'must be a topic name'),
+    ("macn_robot: {ros__parameters: {control_cpus: 'first'}}\n", 'is not a CPU list'),
+    ("macn_robot: {ros__parameters: {learner_cpus: '0,100000'}}\n", 'names CPUs [100000]'),
+    ("macn_robot: {ros__parameters: {control_cpus: '1-0'}}\n", 'the range 1-0 is empty'),
+    ('macn_robot: {ros__parameters: {control_cpus: 0}}\n', 'control_cpus must be a str'),
     ('macn_robot: {ros__parameters: {}}\ngoal_checker: {goal.x: 1.0}\n',
      'goal_checker has no ros__parameters'),
     ('macn_robot: [\n', 'is not valid YAML'),
@@ -118,12 +127,18 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
                                                                            tmp_path):
     sim = start_stand_in_robot(launch)
     bag = tmp_path / 'bag'
-    config = write_config(tmp_path / 'robot.yaml', managed=True, record=str(bag))
+    control = max(os.sched_getaffinity(0))
+    config = write_config(tmp_path / 'robot.yaml', managed=True, record=str(bag),
+                          control_cpus=str(control))
     bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
                      timeout=180.0)
     for name in ('policy_node', 'goal_checker', 'recorder'):
         log = bringup.search(rf'^{name}: pid \d+, log (\S+)')
         assert log and os.path.isfile(log.group(1)), bringup.log()
+    policy_pid = int(bringup.search(r'^policy_node: pid (\d+)').group(1))
+    # Every thread of the policy, DDS's too, on the control CPU.
+    for task in os.listdir(f'/proc/{policy_pid}/task'):
+        assert os.sched_getaffinity(int(task)) == {control}
 
     commands, odoms, events = [], [], []
     node = ros_node.node
