@@ -127,18 +127,12 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
                                                                            tmp_path):
     sim = start_stand_in_robot(launch)
     bag = tmp_path / 'bag'
-    control = max(os.sched_getaffinity(0))
-    config = write_config(tmp_path / 'robot.yaml', managed=True, record=str(bag),
-                          control_cpus=str(control))
+    config = write_config(tmp_path / 'robot.yaml', managed=True, record=str(bag))
     bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
                      timeout=180.0)
     for name in ('policy_node', 'goal_checker', 'recorder'):
         log = bringup.search(rf'^{name}: pid \d+, log (\S+)')
         assert log and os.path.isfile(log.group(1)), bringup.log()
-    policy_pid = int(bringup.search(r'^policy_node: pid (\d+)').group(1))
-    # Every thread of the policy, DDS's too, on the control CPU.
-    for task in os.listdir(f'/proc/{policy_pid}/task'):
-        assert os.sched_getaffinity(int(task)) == {control}
 
     commands, odoms, events = [], [], []
     node = ros_node.node
@@ -178,6 +172,22 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
                 for message in BagReader(bag).messages(topics=['/base/cmd_vel'])]
     assert any(not is_zero(c) for c in recorded) and is_zero(recorded[-1])
     assert sim.running(), 'the bring-up touched the robot'
+
+
+def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path):
+    control = max(os.sched_getaffinity(0))
+    config = write_config(tmp_path / 'robot.yaml', control_cpus=str(control))
+    bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
+                     timeout=180.0)
+    policy = int(bringup.search(r'^policy_node: pid (\d+)').group(1))
+    checker = int(bringup.search(r'^goal_checker: pid (\d+)').group(1))
+    # Once it is ready its DDS threads exist too: every one on the control CPU.
+    log = tmp_path / 'logs' / 'policy_node.log'
+    assert ros_node.spin_until(lambda: 'policy ready' in log.read_text(), timeout=120.0)
+    assert {os.sched_getaffinity(int(task)) == {control}
+            for task in os.listdir(f'/proc/{policy}/task')} == {True}
+    assert os.sched_getaffinity(checker) == os.sched_getaffinity(0)
+    assert bringup.stop(signal.SIGINT, timeout=60.0) == 0, bringup.log()
 
 
 def test_macn_robot_exits_non_zero_when_a_node_dies(launch, ros_node, tmp_path):
