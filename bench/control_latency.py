@@ -64,14 +64,15 @@ def scan_message(spec, stamp_ns, rng):
     return scan
 
 
-def pinned(core):
-    """Return the ``taskset`` prefix that pins a command to ``core`` (none for None)."""
-    return ['taskset', '-c', str(core)] if core is not None else []
+def on_core(core, argv):
+    """``argv`` pinned to ``core`` (:func:`macn_nav.bringup.pinned`); as is for None."""
+    from macn_nav.bringup import pinned
+    return pinned('' if core is None else str(core), argv)
 
 
 def start_policy(domain, checkpoint, mode, core=None):
-    argv = pinned(core) + [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args',
-                           '-p', f'control_mode:={mode}']
+    argv = on_core(core, [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args',
+                          '-p', f'control_mode:={mode}'])
     if checkpoint:
         argv += ['-p', f'checkpoint:={checkpoint}']
     node = NodeProcess(argv, domain, name=f'policy_node ({mode})')
@@ -194,10 +195,10 @@ def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=Non
             tuner.version, outcome, rng.random((steps, 100), dtype=np.float32), None,
             rng.integers(0, tuner.policy.action_count, steps), np.zeros((steps, 2), np.int64),
             episode_rewards(steps, outcome, LearnerConfig()), None))
-    learner = NodeProcess(pinned(core) + (['chrt', '--idle', '0'] if idle else []) + [
+    learner = NodeProcess(on_core(core, (['chrt', '--idle', '0'] if idle else []) + [
         sys.executable, '-m', 'macn_nav.nodes.learner_node', '--ros-args',
         '-p', f'checkpoint:={checkpoint}', '-p', f'output_dir:={directory}']
-        + ([] if scans else ['-r', 'scan:=control_latency_unused_scan']),
+        + ([] if scans else ['-r', 'scan:=control_latency_unused_scan'])),
         domain, name='learner_node')
     learner.wait_for_line('learning from an episode' if episodes else 'learner ready',
                           timeout=120.0)
@@ -329,7 +330,7 @@ def main():
     work = Path(tempfile.mkdtemp(prefix='control_latency_'))
     hog = None
     if args.starve_core is not None:
-        hog = subprocess.Popen(pinned(args.starve_core) + ['yes'], stdout=subprocess.DEVNULL)
+        hog = subprocess.Popen(on_core(args.starve_core, ['yes']), stdout=subprocess.DEVNULL)
         results['starved_core'] = args.starve_core
     try:
         run_modes(lease.domain_id, args, spec, rng, work, results)
