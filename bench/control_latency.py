@@ -28,6 +28,10 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    the scheduler gives it a core only when nothing else wants one; ``--learner-without-scans``
    remaps its ``scan`` to an unused topic, so the probe's scans reach the policy node alone;
    ``--learner-listening`` starts it with nothing queued (DDS traffic, no update).
+9. ``--policy-fifo PRIO`` runs the policy node in Linux's real-time ``SCHED_FIFO`` class at
+   priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it): woken by a scan or its
+   timer, it runs at once instead of waiting for the slice of whatever shares its core
+   (``policy_sched_*`` records the class each mode ran in).
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -49,6 +53,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from ros_harness import DomainLease, NodeProcess, RosNode  # noqa: E402, I100
 
 
+SCHEDULERS = {os.SCHED_OTHER: 'other', os.SCHED_FIFO: 'fifo', os.SCHED_RR: 'rr',
+              os.SCHED_IDLE: 'idle'}
+"""Linux scheduling classes by number, for ``policy_sched_*``."""
+
 PROBE_STALL = 0.02
 """A pause of the probe's own loop longer than this (s) marks the periods it spans."""
 
@@ -65,14 +73,15 @@ def scan_message(spec, stamp_ns, rng):
 
 
 def on_core(core, argv):
-    """``argv`` pinned to ``core`` (:func:`macn_nav.bringup.pinned`); as is for None."""
-    from macn_nav.bringup import pinned
+    """``argv`` pinned to ``core`` (:func:`macn_nav.placement.pinned`); as is for None."""
+    from macn_nav.placement import pinned
     return pinned('' if core is None else str(core), argv)
 
 
-def start_policy(domain, checkpoint, mode, core=None):
-    argv = on_core(core, [sys.executable, '-m', 'macn_nav.nodes.policy_node', '--ros-args',
-                          '-p', f'control_mode:={mode}'])
+def start_policy(domain, checkpoint, mode, core=None, fifo=0):
+    from macn_nav.placement import real_time
+    argv = on_core(core, real_time(fifo, [sys.executable, '-m', 'macn_nav.nodes.policy_node',
+                                          '--ros-args', '-p', f'control_mode:={mode}']))
     if checkpoint:
         argv += ['-p', f'checkpoint:={checkpoint}']
     node = NodeProcess(argv, domain, name=f'policy_node ({mode})')
@@ -261,8 +270,10 @@ def run_modes(domain, args, spec, rng, work, results):
     """Latency (``scan`` mode), then jitter and the watchdog (``timer`` mode), each phase."""
     phases = ('', '_learning') if args.learner_episodes else ('',)
     for mode in ('scan', 'timer'):
-        policy = start_policy(domain, args.checkpoint, mode, args.policy_core)
+        policy = start_policy(domain, args.checkpoint, mode, args.policy_core, args.policy_fifo)
         results[f'policy_cpus_{mode}'] = sorted(os.sched_getaffinity(policy.process.pid))
+        results[f'policy_sched_{mode}'] = SCHEDULERS.get(
+            os.sched_getscheduler(policy.process.pid), 'other')
         probe = RosNode(domain, name=f'latency_probe_{mode}')
         learner = None
         try:
@@ -304,6 +315,10 @@ def main():
     parser.add_argument('--probe-core', type=int, choices=cores,
                         help="pin this process, the probe that stands for the robot's lidar "
                         'and motor drivers (its DDS threads too)')
+    parser.add_argument('--policy-fifo', type=int, choices=range(1, 100), metavar='PRIO',
+                        default=0,
+                        help="run the policy node in Linux's SCHED_FIFO class at PRIO "
+                        '(chrt --fifo; needs CAP_SYS_NICE)')
     parser.add_argument('--learner-idle', action='store_true',
                         help="run learner_node in Linux's SCHED_IDLE class (chrt --idle 0)")
     parser.add_argument('--learner-listening', action='store_true',

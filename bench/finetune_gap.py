@@ -97,7 +97,9 @@ def drive_stack(args, checkpoint, finetune, work_dir):
     # The policy first, so that the learner matches its decisions before the first episode.
     processes += start([('policy_node', commands.pop('policy_node'))], str(log_dir))
     wait_for_line(log_dir / 'policy_node.log', 'policy ready', processes[-1][1])
-    time.sleep(2.0)
+    if finetune:
+        wait_for_line(log_dir / 'learner_node.log', 'decisions from 1 publisher',
+                      processes[0][1])
     now, held = hold_for_recorder(list(commands.items()), stack.record)
     processes += start(now, str(log_dir))
     try:
@@ -214,10 +216,11 @@ def learner_figures(directory):
     lines = LearnerStore(directory).read_log()
     seconds = [line['learn_seconds'] for line in lines]
     rollbacks = [index + 1 for index, line in enumerate(lines) if line['weights'] == 'rollback']
+    learned = bool(lines)  # none when the stack stopped before the first update ended
     return {'counters': counters, 'rollback_episodes': rollbacks,
-            'learn_seconds_p50': float(np.median(seconds)),
-            'learn_seconds_max': float(np.max(seconds)),
-            'most_queued': int(max(line['queued_after'] for line in lines))}
+            'learn_seconds_p50': float(np.median(seconds)) if learned else None,
+            'learn_seconds_max': float(np.max(seconds)) if learned else None,
+            'most_queued': max(line['queued_after'] for line in lines) if learned else None}
 
 
 def rolling(values):

@@ -14,7 +14,6 @@ managed node through configure and activate, and :func:`stop` ends them (SIGINT,
 
 from dataclasses import dataclass
 import os
-import re
 import shutil
 import signal
 import subprocess
@@ -26,6 +25,7 @@ from macn_nav.bags import DEFAULT_TOPICS, RECORDER_NODE
 from macn_nav.events import DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent, PayloadError
 from macn_nav.goal import region_to_dict
 from macn_nav.params_files import read_yaml
+from macn_nav.placement import parse_cpus, pinned, real_time, real_time_refusal
 from macn_nav.tasks import world_options
 
 ROBOT_SECTION = 'macn_robot'
@@ -147,7 +147,8 @@ class RobotConfigError(ValueError):
 
 
 ROBOT_KEYS = {'checkpoint': str, 'managed': bool, 'learner': bool, 'record': str,
-              'log_dir': str, 'remap': dict, 'control_cpus': str, 'learner_cpus': str}
+              'log_dir': str, 'remap': dict, 'control_cpus': str, 'learner_cpus': str,
+              'control_priority': int}
 
 
 @dataclass(frozen=True)
@@ -185,32 +186,13 @@ class RobotConfig:
     learner_cpus: str = ''
     """CPUs of ``learner_node`` (a ``taskset`` list); '': any."""
 
+    control_priority: int = 0
+    """``policy_node``'s ``SCHED_FIFO`` priority, 1-99 (``chrt --fifo``); 0: the normal class.
 
-def parse_cpus(text: str) -> Tuple[int, ...]:
-    """
-    Read a ``taskset -c`` CPU list (``'0'``, ``'0,2'``, ``'1-3'``) into sorted CPU numbers.
-
-    :raises ValueError: not such a list, or it names a CPU this process may not use.
-    """
-    cpus = set()
-    for part in text.split(','):
-        match = re.fullmatch(r'(\d+)(?:-(\d+))?', part.strip())
-        if match is None:
-            raise ValueError(f'{text!r} is not a CPU list such as 0, 0,2 or 0-1')
-        low, high = int(match.group(1)), int(match.group(2) or match.group(1))
-        if high < low:
-            raise ValueError(f'{text!r}: the range {part.strip()} is empty')
-        cpus.update(range(low, high + 1))
-    available = os.sched_getaffinity(0)
-    if not cpus <= available:
-        raise ValueError(f'{text!r} names CPUs {sorted(cpus - available)} that this machine '
-                         f'does not give this process (it may use {sorted(available)})')
-    return tuple(sorted(cpus))
-
-
-def pinned(cpus: str, argv: list) -> list:
-    """``argv`` run on ``cpus`` (through ``taskset``, which execs it: the same pid); '': as is."""
-    return ['taskset', '-c', cpus] + argv if cpus else argv
+    Woken by a scan or its timer, the policy then runs at once instead of after the slice of
+    whatever shares its core (the drivers); its weights loader stays an ordinary thread
+    (:func:`macn_nav.nodes.policy_loop.leave_real_time`). Needs ``CAP_SYS_NICE`` or an
+    ``rtprio`` limit."""
 
 
 def load_robot_config(path) -> RobotConfig:
@@ -225,7 +207,8 @@ def load_robot_config(path) -> RobotConfig:
         raise RobotConfigError(f'{path}: unknown {ROBOT_SECTION} keys {unknown} (known: '
                                f'{sorted(ROBOT_KEYS)})')
     for key, value in settings.items():
-        if not isinstance(value, ROBOT_KEYS[key]):
+        if not isinstance(value, ROBOT_KEYS[key]) or isinstance(value, bool) is not (
+                ROBOT_KEYS[key] is bool):  # YAML's true is an int to Python
             raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key} must be a '
                                    f'{ROBOT_KEYS[key].__name__}, got {value!r}')
     remap = settings.get('remap', {})
@@ -244,6 +227,14 @@ def load_robot_config(path) -> RobotConfig:
             if shutil.which('taskset') is None:
                 raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key} needs taskset '
                                        '(util-linux), which is not on the PATH')
+    priority = settings.get('control_priority', 0)
+    if priority:
+        refusal = real_time_refusal(priority)
+        if refusal:
+            raise RobotConfigError(f'{path}: {ROBOT_SECTION}.control_priority: {refusal}')
+        if shutil.which('chrt') is None:
+            raise RobotConfigError(f'{path}: {ROBOT_SECTION}.control_priority needs chrt '
+                                   '(util-linux), which is not on the PATH')
     values = {key: value for key, value in settings.items() if key != 'remap'}
     return RobotConfig(path=os.path.abspath(path), remap=tuple(remap.items()), **values)
 
@@ -263,7 +254,8 @@ def robot_commands(config: RobotConfig):
     weights = ['-p', f'checkpoint:={config.checkpoint}'] if config.checkpoint else []
     policy = 'macn_nav.nodes.managed_policy_node' if config.managed else \
         'macn_nav.nodes.policy_node'
-    commands = [('policy_node', pinned(config.control_cpus, python + [policy] + ros + weights)),
+    commands = [('policy_node', pinned(config.control_cpus, real_time(
+                    config.control_priority, python + [policy] + ros + weights))),
                 ('goal_checker', python + ['macn_nav.nodes.goal_checker'] + ros)]
     if config.learner:
         commands.append(('learner_node', pinned(config.learner_cpus, python + [

@@ -12,6 +12,8 @@ macn_robot:
     control_cpus: ''           # CPUs of policy_node, a taskset list ('0'); '' = any. Run the
                                # lidar and base drivers there too (taskset -c 0 ros2 launch ...)
     learner_cpus: ''           # CPUs of learner_node ('1'): its updates off the control core
+    control_priority: 0        # 1-99: policy_node in SCHED_FIFO at that priority (chrt; needs
+                               # CAP_SYS_NICE or an rtprio limit); 0 = the normal class
     remap:                     # topic remaps given to every node (from: to)
       scan: /scan              # the lidar
       cmd_vel: /cmd_vel        # the base (diff_drive_controller: /diff_drive_controller/cmd_vel)

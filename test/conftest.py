@@ -18,6 +18,10 @@ os.environ['ROS_DOMAIN_ID'] = str(_PROCESS_LEASE.domain_id)
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 
+def pytest_unconfigure(config):
+    _PROCESS_LEASE.close()  # the process's lease, given back as pytest ends (not left to exit)
+
+
 PROCESS_FIXTURES = frozenset({'launch', 'ros_node', 'ros_domain'})
 """Fixtures that put real DDS participants or node processes into a test."""
 

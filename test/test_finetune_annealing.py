@@ -24,7 +24,9 @@ def test_the_step_size_falls_with_the_success_over_the_window(successes, rate):
 
 
 @pytest.mark.parametrize('change', [{'success_annealing_from': 1.5},
-                                    {'success_annealing_window': 0}])
+                                    {'success_annealing_window': 0},
+                                    {'success_annealing_window': 2.5},
+                                    {'success_annealing_window': True}])
 def test_impossible_annealing_settings_are_refused(change):
     with pytest.raises(LearningError):
         LearnerConfig(**change)

@@ -7,6 +7,7 @@ import signal
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from macn_nav.checkpoint import load_checkpoint, load_training_state
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
@@ -48,19 +49,37 @@ class Robot:
         node.create_subscription(String, WEIGHTS_TOPIC,
                                  lambda m: self.updates.append(WeightsUpdate.from_json(m.data)),
                                  latched_qos())
+        self.policy_health = {}  # the policy's newest /diagnostics values
+        node.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 10)
         self.episode = 0
         self.step = 0
 
-    def wait_for_graph(self, timeout=20.0):
-        """Wait until policy and learner subscribe everything the test publishes."""
-        node = self.ros.node
+    def on_diagnostics(self, array):
+        for status in array.status:
+            if status.name == 'macn_nav/policy_node':
+                self.policy_health = {pair.key: pair.value for pair in status.values}
+
+    def matched(self, key, count):
+        """Whether the policy's last ``/diagnostics`` report ``key`` (a matched count) >= count."""
+        return int(self.policy_health.get(key, 0)) >= count
+
+    def wait_for_graph(self, learner, recorder=False, timeout=20.0):
+        """
+        Wait until every writer and reader of the stack matched, as each side reports it.
+
+        This test's publishers count their matched readers, the policy reports its own on
+        ``/diagnostics`` and ``learner`` logs the policy's decisions writer matching its reader:
+        a volatile decision sent before that is lost to the learner. A ``recorder`` reads the
+        scans, the decisions and the episode events as well.
+        """
+        readers = 3 if recorder else 2
         assert self.ros.spin_until(
-            lambda: (self.scans.get_subscription_count() >= 2
-                     and self.events.get_subscription_count() >= 2
-                     and node.count_subscribers(DECISION_TOPIC) >= 2
-                     and node.count_publishers(WEIGHTS_TOPIC) >= 1), timeout=timeout), \
-            'policy and learner never subscribed'
-        self.ros.spin_for(2.0)  # let their readers and writers match each other, too
+            lambda: (self.scans.get_subscription_count() >= readers
+                     and self.events.get_subscription_count() >= readers
+                     and self.matched('decision_subscribers', readers)
+                     and self.matched('weights_publishers', 1)
+                     and learner.search(r'decisions from 1 publisher')), timeout=timeout), \
+            f'policy and learner never matched: {self.policy_health}'
 
     def scan(self):
         scan = LaserScan()
@@ -168,9 +187,7 @@ def test_transitions_match_decisions_and_the_update_is_hot_swapped_at_10_hz(
     recorder = start_recorder(launch, tmp_path / 'bag')
     stack = start_stack(launch, checkpoint, tmp_path / 'run')
     robot = Robot(ros_node)
-    robot.wait_for_graph()
-    for topic in ('/scan', '/macn/decision'):
-        recorder.wait_for_line(f'subscribed to {topic}', timeout=20.0)
+    robot.wait_for_graph(stack['learner'], recorder=True)
     decided = robot.run_episode(4.0, 'goal')
     robot.publish_event('start')  # the next episode drives while the learner updates
     measured_from = time.monotonic()
@@ -215,9 +232,7 @@ def test_a_live_run_on_a_params_file_is_reproduced_from_its_bag_with_the_same_fi
     recorder = start_recorder(launch, tmp_path / 'bag')
     stack = start_stack(launch, checkpoint, tmp_path / 'run', '--params-file', params)
     robot = Robot(ros_node)
-    robot.wait_for_graph()
-    for topic in ('/scan', '/macn/decision'):
-        recorder.wait_for_line(f'subscribed to {topic}', timeout=20.0)
+    robot.wait_for_graph(stack['learner'], recorder=True)
     decided = robot.run_episode(3.0, 'goal')
     stack['learner'].wait_for_line(r'episode 1 learned: goal .*: (\d+) of \1 updates applied',
                                    timeout=30.0)
@@ -251,7 +266,7 @@ def test_a_nan_reward_publishes_nothing_and_the_learner_keeps_learning(
                               rewards, None))
     stack = start_stack(launch, checkpoint, tmp_path / 'run')
     robot = Robot(ros_node)
-    robot.wait_for_graph()
+    robot.wait_for_graph(stack['learner'])
     stack['learner'].wait_for_line(r'non-finite reward; update skipped', timeout=30.0)
     robot.stream(1.0)
     assert robot.updates == [] and stack['learner'].running()
@@ -264,7 +279,7 @@ def test_a_forced_regression_rolls_back_and_the_policy_drives_the_old_weights(
         launch, ros_node, checkpoint, tmp_path):
     stack = start_stack(launch, checkpoint, tmp_path / 'run')
     robot = Robot(ros_node)
-    robot.wait_for_graph()
+    robot.wait_for_graph(stack['learner'])
     robot.run_episode(3.0, 'goal')
     stack['policy'].wait_for_line(r'weights test-v1\+ft1 \(update\) accepted', timeout=30.0)
     regressed = robot.run_episode(0.5, 'collision')
@@ -281,7 +296,7 @@ def test_sigkill_mid_update_leaves_cmd_vel_at_10_hz_and_a_restart_resumes(
         launch, ros_node, checkpoint, tmp_path):
     stack = start_stack(launch, checkpoint, tmp_path / 'run')
     robot = Robot(ros_node)
-    robot.wait_for_graph()
+    robot.wait_for_graph(stack['learner'])
     robot.run_episode(4.0, 'goal')
     robot.publish_event('start')
     first = len(robot.decisions)

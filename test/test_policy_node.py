@@ -204,6 +204,22 @@ def test_diagnostics_say_where_a_scans_time_goes(policy, ros_node):
     assert all(values[f'{stage}_ms_max'] >= values[f'{stage}_ms_p50'] for stage in STAGES)
 
 
+def test_diagnostics_count_the_readers_and_writers_the_policy_matched(policy, ros_node):
+    probe = Probe(ros_node)  # one reader of cmd_vel, one of decisions
+    probe.wait_driving()
+
+    def counts():
+        values = {value.key: value.value for value in probe.health[-1].values}
+        return tuple(int(values[key]) for key in (
+            'cmd_vel_subscribers', 'decision_subscribers', 'weights_publishers'))
+    assert probe.stream_until(lambda: probe.health and counts() == (1, 1, 0), 10.0), counts()
+    # A base driver and a learner join: the policy's own endpoints report them.
+    node = ros_node.node
+    node.create_subscription(Twist, 'cmd_vel', lambda m: None, 10)
+    node.create_publisher(String, WEIGHTS_TOPIC, latched_qos(depth=1))
+    assert probe.stream_until(lambda: counts() == (2, 1, 1), 10.0), counts()
+
+
 def test_unsafe_parameter_values_are_rejected(policy, ros_node):
     accepted = [(name, value)
                 for name in ('control_rate', 'forward_speed', 'watchdog_timeout')

@@ -5,19 +5,23 @@ The bring-up is given only topic names (remapped to a ``/base`` namespace, as a 
 would publish them) and never learns that a simulator is behind them.
 """
 
+from dataclasses import replace
 import json
 import math
 import os
+import resource
 import signal
 import subprocess
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from macn_nav.bags import BagReader
 from macn_nav.bringup import load_robot_config, robot_commands, RobotConfigError
 from macn_nav.cli import robot
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent
 from macn_nav.nodes.qos import latched_qos
+from macn_nav.placement import real_time_refusal
 from nav_msgs.msg import Odometry
 import pytest
 from rcl_interfaces.srv import GetParameters
@@ -69,6 +73,10 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
     assert commands['learner_node'][:4] == ['taskset', '-c', last, sys.executable]
     assert all(commands[name][0] == sys.executable for name in ('goal_checker', 'recorder'))
     assert 'macn_nav.nodes.managed_policy_node' in commands['policy_node']
+    # Refused at load where this process may not take it: its command line alone here.
+    real_time = dict(robot_commands(replace(load_robot_config(path), control_priority=10)))
+    assert real_time['policy_node'][:7] == ['taskset', '-c', '0', 'chrt', '--fifo', '10',
+                                            sys.executable]
     for name in ('policy_node', 'learner_node'):
         argv = commands[name]
         # After the params file, so that it wins over the node's section.
@@ -89,6 +97,10 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
     ("macn_robot: {ros__parameters: {learner_cpus: '0,100000'}}\n", 'names CPUs [100000]'),
     ("macn_robot: {ros__parameters: {control_cpus: '1-0'}}\n", 'the range 1-0 is empty'),
     ('macn_robot: {ros__parameters: {control_cpus: 0}}\n', 'control_cpus must be a str'),
+    ('macn_robot: {ros__parameters: {control_priority: 100}}\n',
+     '100 is not a real-time priority (1 to 99; 0: none)'),
+    ('macn_robot: {ros__parameters: {control_priority: -1}}\n', '-1 is not a real-time'),
+    ('macn_robot: {ros__parameters: {control_priority: true}}\n', 'must be a int'),
     ('macn_robot: {ros__parameters: {}}\ngoal_checker: {goal.x: 1.0}\n',
      'goal_checker has no ros__parameters'),
     ('macn_robot: [\n', 'is not valid YAML'),
@@ -101,6 +113,19 @@ def test_a_yaml_it_cannot_use_is_one_line_and_exit_2(tmp_path, capsys, text, rea
     assert robot.main([str(path)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and reason in err and str(path) in err, err
+
+
+def test_a_real_time_priority_it_may_not_take_is_one_line_and_exit_2(tmp_path):
+    path = write_config(tmp_path / 'robot.yaml', control_priority=10)
+    if resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 10:
+        pytest.skip('this machine gives every process real-time priority 10 (rtprio)')
+    # Where this process has CAP_SYS_NICE, its child goes without (setpriv, util-linux).
+    without = ['setpriv', '--bounding-set', '-sys_nice'] if real_time_refusal(10) == '' else []
+    result = subprocess.run(without + ROBOT + [str(path)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result
+    assert 'control_priority: priority 10 needs CAP_SYS_NICE or an rtprio limit' in \
+        result.stderr
 
 
 def test_the_robot_bring_up_imports_no_simulator():
@@ -141,6 +166,10 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
     node.create_subscription(String, EPISODE_TOPIC,
                              lambda m: events.append(EpisodeEvent.from_json(m.data)),
                              latched_qos())
+    health = {}  # the policy's newest /diagnostics values
+    node.create_subscription(DiagnosticArray, '/diagnostics', lambda array: health.update(
+        {pair.key: pair.value for status in array.status
+         if status.name == 'macn_nav/policy_node' for pair in status.values}), 10)
     start = node.create_client(Trigger, '/goal_checker/start_episode')
     assert start.wait_for_service(timeout_sec=30.0)
 
@@ -154,6 +183,10 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
                             timeout=10.0)
         return any(e.event == 'start' and e.pose is not None for e in events)
     assert ros_node.spin_until(started_with_a_pose, timeout=60.0), events
+    # The bag must hold the drive: measure it from when the policy's cmd_vel writer has matched
+    # the robot's, this test's and the recorder's readers (as the policy reports it).
+    assert ros_node.spin_until(lambda: int(health.get('cmd_vel_subscribers', 0)) >= 3,
+                               timeout=60.0), health
     assert ros_node.spin_until(lambda: odoms, timeout=30.0)
     origin = odoms[-1].pose.pose.position
 
@@ -174,9 +207,17 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
     assert sim.running(), 'the bring-up touched the robot'
 
 
+def thread_classes(pid) -> list:
+    """Return the scheduling class of each thread of ``pid``, sorted (``os.SCHED_*``)."""
+    return sorted(os.sched_getscheduler(int(task)) for task in os.listdir(f'/proc/{pid}/task'))
+
+
 def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path):
     control = max(os.sched_getaffinity(0))
-    config = write_config(tmp_path / 'robot.yaml', control_cpus=str(control))
+    # Real time too where this process may grant it (CAP_SYS_NICE: root here, not every CI).
+    priority = 10 if real_time_refusal(10) == '' else 0
+    config = write_config(tmp_path / 'robot.yaml', control_cpus=str(control),
+                          control_priority=priority)
     bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
                      timeout=180.0)
     policy = int(bringup.search(r'^policy_node: pid (\d+)').group(1))
@@ -187,6 +228,15 @@ def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path)
     assert {os.sched_getaffinity(int(task)) == {control}
             for task in os.listdir(f'/proc/{policy}/task')} == {True}
     assert os.sched_getaffinity(checker) == os.sched_getaffinity(0)
+    if priority:
+        # Every thread real-time but the weights loader, which leaves it as it starts.
+        def loader_left():
+            classes = thread_classes(policy)
+            return classes.count(os.SCHED_OTHER) == 1 and set(classes) == {
+                os.SCHED_OTHER, os.SCHED_FIFO}
+        assert ros_node.spin_until(loader_left, timeout=10.0), thread_classes(policy)
+        assert os.sched_getparam(policy).sched_priority == priority
+        assert set(thread_classes(checker)) == {os.SCHED_OTHER}
     assert bringup.stop(signal.SIGINT, timeout=60.0) == 0, bringup.log()
 
 

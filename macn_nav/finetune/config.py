@@ -128,9 +128,10 @@ class LearnerConfig:
         if not 0.0 <= self.success_annealing_from <= 1.0:
             raise LearningError('LearnerConfig.success_annealing_from must be in [0, 1], got '
                                 f'{self.success_annealing_from!r}')
-        if self.success_annealing_window < 1:
-            raise LearningError('LearnerConfig.success_annealing_window must be >= 1, got '
-                                f'{self.success_annealing_window!r}')
+        window = self.success_annealing_window
+        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+            raise LearningError('LearnerConfig.success_annealing_window must be an int >= 1, '
+                                f'got {window!r}')
 
     def learning_rate(self, recent_successes: List[bool]) -> float:
         """Return the step size after the scored episodes ``recent_successes`` (oldest first)."""

@@ -39,6 +39,7 @@ from macn_nav.scan import ACCEPT_EVERY_SCAN, ScanError
 from macn_nav.weights import default_checkpoint
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
@@ -84,7 +85,9 @@ class LearnerNode(Node):
         scan_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                               reliability=ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(LaserScan, 'scan', self.on_scan, scan_qos)
-        self.create_subscription(String, DECISION_TOPIC, self.on_decision, DECISION_DEPTH)
+        self.create_subscription(String, DECISION_TOPIC, self.on_decision, DECISION_DEPTH,
+                                 event_callbacks=SubscriptionEventCallbacks(
+                                     matched=self.on_decisions_matched))
         self.create_subscription(String, EPISODE_TOPIC, self.on_episode, latched_qos())
         self.create_timer(0.1, self.close_ended_episode)
         self.end_seen = None
@@ -112,6 +115,10 @@ class LearnerNode(Node):
             return  # the policy drops it too, so no decision can name it
         self.assembler.add_scan((int(scan.header.stamp.sec), int(scan.header.stamp.nanosec)),
                                 model_input)
+
+    def on_decisions_matched(self, status):
+        # A decision sent before its writer and this reader matched is lost (they are volatile).
+        self.get_logger().info(f'decisions from {status.current_count} publisher(s)')
 
     def on_decision(self, message):
         decision = parse_payload(self, Decision, message, 'decision', throttle_duration_sec=2.0)

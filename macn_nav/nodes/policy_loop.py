@@ -10,6 +10,7 @@ between :meth:`PolicyLoop.start` and :meth:`PolicyLoop.halt`, the control timer.
 """
 
 import math
+import os
 import re
 import threading
 import time
@@ -57,12 +58,13 @@ class PolicyLoop:
         self.commands = node.create_publisher(command_type(settings.stamped), 'cmd_vel',
                                               command_qos())
         self.decisions = node.create_publisher(String, DECISION_TOPIC, DECISION_DEPTH)
+        # Only the newest update matters: a late joiner gets the last one, not a history.
+        self.weights_updates = node.create_subscription(String, WEIGHTS_TOPIC, self.on_weights,
+                                                        latched_qos(depth=1))
         self.subscriptions = [
             node.create_subscription(LaserScan, 'scan', self.on_scan, qos_profile_sensor_data),
             node.create_subscription(String, EPISODE_TOPIC, self.on_episode, latched_qos()),
-            # Only the newest update matters: a late joiner gets the last one, not a history.
-            node.create_subscription(String, WEIGHTS_TOPIC, self.on_weights,
-                                     latched_qos(depth=1))]
+            self.weights_updates]
         self.newest_update = None
         self.closed = False
         self.update_ready = threading.Condition()
@@ -220,6 +222,7 @@ class PolicyLoop:
     def _load_updates(self):
         # One loader, newest update wins: two updates in quick succession (an update, then a
         # rollback) can never be applied out of order.
+        leave_real_time()
         while True:
             with self.update_ready:
                 self.update_ready.wait_for(lambda: self.newest_update is not None or
@@ -314,9 +317,26 @@ class PolicyLoop:
               for name, figure in (('p50', np.median), ('max', np.max))),
             ('weights_version', self.controller.weights.version),
             ('scan_refused', self.refusal or ''),
-            ('episode', self.episode), ('step', self.step))]
+            ('episode', self.episode), ('step', self.step),
+            # Matched endpoints, as DDS sees them from this node: is the base listening?
+            ('cmd_vel_subscribers', self.commands.get_subscription_count()),
+            ('decision_subscribers', self.decisions.get_subscription_count()),
+            ('weights_publishers', self.weights_updates.get_publisher_count()))]
         self.steps_this_second = 0
         return status
+
+
+def leave_real_time():
+    """
+    Move the calling thread to Linux's normal class if it runs real-time, else do nothing.
+
+    A process started under ``chrt --fifo`` (``macn_robot``'s ``control_priority``) runs every
+    thread real-time, and a real-time thread keeps its core until it blocks: loading a weights
+    update held the control core from the drivers beside it for up to 28 ms (BENCHMARKS.md,
+    "Control loop over DDS"). Background work runs as an ordinary thread instead.
+    """
+    if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):  # 0: this thread
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def publish_status(node, publisher, status: DiagnosticStatus):
