@@ -232,9 +232,6 @@ def load_robot_config(path) -> RobotConfig:
         refusal = real_time_refusal(priority)
         if refusal:
             raise RobotConfigError(f'{path}: {ROBOT_SECTION}.control_priority: {refusal}')
-        if shutil.which('chrt') is None:
-            raise RobotConfigError(f'{path}: {ROBOT_SECTION}.control_priority needs chrt '
-                                   '(util-linux), which is not on the PATH')
     values = {key: value for key, value in settings.items() if key != 'remap'}
     return RobotConfig(path=os.path.abspath(path), remap=tuple(remap.items()), **values)
 

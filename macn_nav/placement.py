@@ -9,13 +9,12 @@ thread it creates inherits the placement. ``macn_robot`` (``control_cpus``, ``le
 import os
 import re
 import resource
+import shutil
+import subprocess
 from typing import Tuple
 
 MAX_PRIORITY = 99
 """The highest ``SCHED_FIFO`` priority Linux gives (``chrt --max``)."""
-
-CAP_SYS_NICE = 23
-"""The capability bit that lets a process raise any thread to real time (capabilities(7))."""
 
 
 def parse_cpus(text: str) -> Tuple[int, ...]:
@@ -52,18 +51,21 @@ def real_time(priority: int, argv: list) -> list:
 
 def real_time_refusal(priority: int) -> str:
     """
-    Why this process could not start a child at ``SCHED_FIFO`` ``priority``; '' when it can.
+    Why a child of this process could not run at ``SCHED_FIFO`` ``priority``; '' when it can.
 
-    sched(7): a thread may take a real-time priority with ``CAP_SYS_NICE`` (root, usually) or
-    up to its ``RLIMIT_RTPRIO`` soft limit (``rtprio`` in ``/etc/security/limits.conf``).
+    Asked of ``chrt`` itself, in a child: sched(7) lets a thread take a real-time priority with
+    ``CAP_SYS_NICE`` (root, usually) or up to its ``RLIMIT_RTPRIO`` soft limit (``rtprio`` in
+    ``/etc/security/limits.conf``), and a container's control group may hold no real-time
+    budget at all, which no capability shows.
     """
     if not 1 <= priority <= MAX_PRIORITY:
         return f'{priority} is not a real-time priority (1 to {MAX_PRIORITY}; 0: none)'
-    with open('/proc/self/status') as status:
-        effective = next(int(line.split()[1], 16) for line in status
-                         if line.startswith('CapEff:'))
-    limit = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
-    if effective >> CAP_SYS_NICE & 1 or limit == resource.RLIM_INFINITY or limit >= priority:
+    if shutil.which('chrt') is None:
+        return 'needs chrt (util-linux), which is not on the PATH'
+    trial = subprocess.run(real_time(priority, ['true']), capture_output=True, text=True)
+    if trial.returncode == 0:
         return ''
-    return (f'priority {priority} needs CAP_SYS_NICE or an rtprio limit of at least {priority} '
-            f'(this process has {limit}: set rtprio in /etc/security/limits.conf, log in again)')
+    limit = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
+    return (f'priority {priority} refused ({trial.stderr.strip()}): it needs CAP_SYS_NICE or an '
+            f'rtprio limit of at least {priority} (this process has {limit}: set rtprio in '
+            '/etc/security/limits.conf, log in again) and, in a container, a real-time budget')

@@ -124,8 +124,8 @@ def test_a_real_time_priority_it_may_not_take_is_one_line_and_exit_2(tmp_path):
     result = subprocess.run(without + ROBOT + [str(path)], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result
-    assert 'control_priority: priority 10 needs CAP_SYS_NICE or an rtprio limit' in \
-        result.stderr
+    assert 'control_priority: priority 10 refused (chrt: ' in result.stderr
+    assert 'it needs CAP_SYS_NICE or an rtprio limit of at least 10' in result.stderr
 
 
 def test_the_robot_bring_up_imports_no_simulator():
@@ -214,7 +214,7 @@ def thread_classes(pid) -> list:
 
 def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path):
     control = max(os.sched_getaffinity(0))
-    # Real time too where this process may grant it (CAP_SYS_NICE: root here, not every CI).
+    # Real time too where a child may take it (CAP_SYS_NICE and a real-time budget).
     priority = 10 if real_time_refusal(10) == '' else 0
     config = write_config(tmp_path / 'robot.yaml', control_cpus=str(control),
                           control_priority=priority)
