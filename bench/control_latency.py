@@ -54,8 +54,8 @@ from ros_harness import DomainLease, NodeProcess, RosNode  # noqa: E402, I100
 
 
 SCHEDULERS = {os.SCHED_OTHER: 'other', os.SCHED_FIFO: 'fifo', os.SCHED_RR: 'rr',
-              os.SCHED_IDLE: 'idle'}
-"""Linux scheduling classes by number, for ``policy_sched_*``."""
+              os.SCHED_BATCH: 'batch', os.SCHED_IDLE: 'idle'}
+"""Linux scheduling classes by number, for ``policy_sched_*`` (another: its number)."""
 
 PROBE_STALL = 0.02
 """A pause of the probe's own loop longer than this (s) marks the periods it spans."""
@@ -272,8 +272,8 @@ def run_modes(domain, args, spec, rng, work, results):
     for mode in ('scan', 'timer'):
         policy = start_policy(domain, args.checkpoint, mode, args.policy_core, args.policy_fifo)
         results[f'policy_cpus_{mode}'] = sorted(os.sched_getaffinity(policy.process.pid))
-        results[f'policy_sched_{mode}'] = SCHEDULERS.get(
-            os.sched_getscheduler(policy.process.pid), 'other')
+        policy_class = os.sched_getscheduler(policy.process.pid)
+        results[f'policy_sched_{mode}'] = SCHEDULERS.get(policy_class, policy_class)
         probe = RosNode(domain, name=f'latency_probe_{mode}')
         learner = None
         try:

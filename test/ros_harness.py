@@ -24,6 +24,13 @@ LOCK_DIR = Path(tempfile.gettempdir()) / 'macn_nav_ros_domains'
 DOMAIN_IDS = range(1, 102)
 
 
+def policy_values(array) -> dict:
+    """Return the key/value pairs of the policy's status in a ``DiagnosticArray`` ({}: none)."""
+    from macn_nav.nodes.policy_loop import STATUS_NAME  # imports rclpy: not before the domain
+    return {pair.key: pair.value for status in array.status if status.name == STATUS_NAME
+            for pair in status.values}
+
+
 class DomainLease:
     """An exclusively held ROS_DOMAIN_ID; released when closed or when the process exits."""
 

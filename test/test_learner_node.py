@@ -28,6 +28,7 @@ import torch
 import yaml
 
 from checkpoints import write_checkpoint  # noqa: I100 - test helper module
+from ros_harness import policy_values
 
 SPEC = ScanSpec()
 RATE = 10.0
@@ -55,9 +56,7 @@ class Robot:
         self.step = 0
 
     def on_diagnostics(self, array):
-        for status in array.status:
-            if status.name == 'macn_nav/policy_node':
-                self.policy_health = {pair.key: pair.value for pair in status.values}
+        self.policy_health = policy_values(array) or self.policy_health
 
     def matched(self, key, count):
         """Whether the policy's last ``/diagnostics`` report ``key`` (a matched count) >= count."""

@@ -30,7 +30,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 import yaml
 
-from ros_harness import REPO_ROOT  # noqa: I100 - test helper module
+from ros_harness import policy_values, REPO_ROOT  # noqa: I100 - test helper module
 
 ROBOT = [sys.executable, '-m', 'macn_nav.cli.robot']
 BASE = {'scan': '/base/scan', 'cmd_vel': '/base/cmd_vel', 'odom': '/base/odom'}
@@ -167,9 +167,8 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
                              lambda m: events.append(EpisodeEvent.from_json(m.data)),
                              latched_qos())
     health = {}  # the policy's newest /diagnostics values
-    node.create_subscription(DiagnosticArray, '/diagnostics', lambda array: health.update(
-        {pair.key: pair.value for status in array.status
-         if status.name == 'macn_nav/policy_node' for pair in status.values}), 10)
+    node.create_subscription(DiagnosticArray, '/diagnostics',
+                             lambda array: health.update(policy_values(array)), 10)
     start = node.create_client(Trigger, '/goal_checker/start_episode')
     assert start.wait_for_service(timeout_sec=30.0)
 

@@ -24,7 +24,7 @@ lifecycle state once a second (``lifecycle_state``; while active the loop's heal
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from macn_nav.control import load_weights
 from macn_nav.nodes.parameters import declare_text, reject_non_finite
-from macn_nav.nodes.policy_loop import PolicyLoop, publish_status
+from macn_nav.nodes.policy_loop import PolicyLoop, publish_status, STATUS_NAME
 from macn_nav.nodes.policy_node import CHECKPOINT_DESCRIPTION, checkpoint_path
 from macn_nav.nodes.policy_parameters import declare_policy_parameters
 from macn_nav.nodes.runner import main_for
@@ -130,7 +130,7 @@ class ManagedPolicyNode(LifecycleNode):
             status = self.loop.health()
             status.message = f'{label}: {status.message}'
         else:
-            status = DiagnosticStatus(name='macn_nav/policy_node', hardware_id='policy',
+            status = DiagnosticStatus(name=STATUS_NAME, hardware_id='policy',
                                       level=DiagnosticStatus.OK, message=label)
             if self.loop is not None:
                 status.message = f'{label}: weights {self.loop.controller.weights.version}, ' \

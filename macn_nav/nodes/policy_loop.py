@@ -36,6 +36,9 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 
+STATUS_NAME = 'macn_nav/policy_node'
+"""The ``DiagnosticStatus.name`` both policy nodes report under on ``/diagnostics``."""
+
 STAGES = ('adapter', 'inference', 'publish')
 """
 Where a scan's time in the node goes, each on ``/diagnostics`` as ``<stage>_ms_p50`` / ``_max``
@@ -302,7 +305,7 @@ class PolicyLoop:
         """Report the loop's status of the last second (and reset the second's counters)."""
         stages = [(stage, np.array(times or [0.0])) for stage, times in self.stage_ms.items()]
         self.stage_ms = {stage: [] for stage in STAGES}
-        status = DiagnosticStatus(name='macn_nav/policy_node', hardware_id='policy')
+        status = DiagnosticStatus(name=STATUS_NAME, hardware_id='policy')
         if self.watchdog_tripped:
             status.level = DiagnosticStatus.ERROR
             status.message = 'watchdog: no valid scan' + (
