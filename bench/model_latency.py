@@ -41,7 +41,7 @@ ENVS, STEPS = 16, 30
 def forward_latency(variant: str, calls: int, paced_calls: int, period: float) -> dict:
     torch.set_num_threads(1)
     policy = build_policy(variant, ModelConfig(), ACTIONS, seed=0).eval()
-    step = NumpyStep(policy)
+    step = NumpyStep.from_policy(policy)
     torch_draws, numpy_draws = torch.Generator().manual_seed(0), np.random.default_rng(0)
     paths = {
         'act': (lambda scan, state: policy.act(scan, state, generator=torch_draws).state,

@@ -1,74 +1,36 @@
 """
-Policy checkpoints and resumable training states: safetensors with verified JSON metadata.
+Policy checkpoints and resumable training states of torch models, saved and loaded.
 
-File format: one plain safetensors file (``*.safetensors``). Its header's ``__metadata__``
-holds a single string entry, ``macn_nav``, a JSON object::
+The file format, read without torch, is :mod:`macn_nav.checkpoint_file`'s.
 
-    {"format": "macn_nav.checkpoint", "format_version": 1,
-     "kind": "policy" | "training_state",
-     "variant": "ma_ac_ar", "model_config": {...}, "action_count": 5,
-     "action_set": {...}, "scan_spec": {...}, "provenance": {...},
-     "counters": {...}, "optimizer": {...},          # training_state only
-     "sha256": "<hex>"}
-
-``sha256`` covers the canonical JSON of every other metadata field and, in name order, each
-tensor's name, dtype, shape and bytes, so one flipped byte anywhere is caught. Policy tensors
-are the ``state_dict`` names; a training state prefixes them with ``policy/`` and stores the
-optimizer state as ``optimizer/<parameter index>/<key>``.
-
-Loading never unpickles (safetensors holds raw tensors only) and refuses with
-:class:`CheckpointError` (one type, a message saying what is wrong): unreadable, truncated or
-non-safetensors files (pickles, ``torch.save`` archives), a digest mismatch, NaN/Inf, unknown
-format versions, inconsistent metadata, and tensor names, shapes or dtypes that do not match
-the model the metadata describes. Nothing is changed by a refused load, so a running policy
-keeps running. Saving is atomic (:func:`macn_nav.atomic.write_atomically`: a temporary file
-beside the target, fsynced and renamed over it), so readers see the old or the new file, never
-half a file.
+:func:`save_checkpoint` / :func:`load_checkpoint` write and read a policy,
+:func:`save_training_state` / :func:`load_training_state` a policy with its optimizer state
+and counters. Loading refuses with :class:`CheckpointError` everything the file module does,
+and tensor names, shapes or dtypes that do not match the model the metadata describes. Nothing
+is changed by a refused load, so a running policy keeps running. Saving is atomic
+(:func:`macn_nav.atomic.write_atomically`: a temporary file beside the target, fsynced and
+renamed over it), so readers see the old or the new file, never half a file.
 """
 
-from dataclasses import dataclass, field
-import hashlib
 import json
-import os
 from pathlib import Path
-import struct
 from typing import Dict, NamedTuple, Tuple
 
-from macn_nav.actions import ActionSet, ActionSetError
 from macn_nav.atomic import write_atomically
-from macn_nav.model.config import ModelConfig, ModelError, Variant
+from macn_nav.checkpoint_file import (CheckpointError, CheckpointMeta, describe_policy, digest,
+                                      FORMAT, FORMAT_VERSION, METADATA_KEY, read_verified,
+                                      weights_version)
+from macn_nav.model.config import ModelError
 from macn_nav.model.policy import build_policy, MACNPolicy
-from macn_nav.scan import ScanError, ScanSpec
-from safetensors.torch import load as load_safetensors
+import numpy as np
 from safetensors.torch import save as save_safetensors
 import torch
 
-FORMAT = 'macn_nav.checkpoint'
-FORMAT_VERSION = 1
-METADATA_KEY = 'macn_nav'
-MAX_FILE_BYTES = 1 << 30
-"""Files above 1 GiB are refused before reading (a policy is a few MiB)."""
+__all__ = ['CheckpointError', 'CheckpointMeta', 'load_checkpoint', 'load_training_state',
+           'save_checkpoint', 'save_training_state', 'TrainingState', 'weights_version']
 
 POLICY_PREFIX = 'policy/'
 OPTIMIZER_PREFIX = 'optimizer/'
-
-
-class CheckpointError(Exception):
-    """A checkpoint that cannot be saved or must not be loaded; the message says why."""
-
-
-@dataclass(frozen=True)
-class CheckpointMeta:
-    """What a checkpoint records besides the weights."""
-
-    action_set: ActionSet = ActionSet()
-    """The discrete actions the policy's outputs index."""
-
-    scan_spec: ScanSpec = ScanSpec()
-    """The lidar resampling the policy was trained with."""
-
-    provenance: dict = field(default_factory=dict)
-    """Free JSON object: world, seed, steps, commit, date, parent checkpoint..."""
 
 
 class TrainingState(NamedTuple):
@@ -81,15 +43,6 @@ class TrainingState(NamedTuple):
 
     counters: Dict[str, int]
     """Training counters (updates, environment steps, episodes...)."""
-
-
-def _digest(metadata: dict, tensors: Dict[str, torch.Tensor]) -> str:
-    digest = hashlib.sha256(json.dumps(metadata, sort_keys=True).encode())
-    for name in sorted(tensors):
-        tensor = tensors[name].contiguous()
-        digest.update(f'\0{name}\0{tensor.dtype}\0{list(tensor.shape)}\0'.encode())
-        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
-    return digest.hexdigest()
 
 
 def _base_metadata(kind: str, policy: MACNPolicy, meta: CheckpointMeta) -> dict:
@@ -121,7 +74,8 @@ def _write(path, metadata: dict, tensors: Dict[str, torch.Tensor]) -> Path:
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
             raise CheckpointError(f'refusing to save non-finite tensor {name!r}')
     try:
-        metadata = dict(metadata, sha256=_digest(metadata, tensors))
+        arrays = {name: tensor.numpy() for name, tensor in tensors.items()}
+        metadata = dict(metadata, sha256=digest(metadata, arrays))
         blob = save_safetensors(tensors, metadata={METADATA_KEY: json.dumps(metadata)})
     except (TypeError, ValueError) as error:
         raise CheckpointError(f'cannot serialise checkpoint: {error}') from error
@@ -157,68 +111,17 @@ def save_training_state(path, policy: MACNPolicy, optimizer: torch.optim.Optimiz
     return _write(path, metadata, tensors)
 
 
-def _read(path) -> Tuple[dict, Dict[str, torch.Tensor]]:
-    try:
-        size = os.path.getsize(path)
-        if size > MAX_FILE_BYTES:
-            raise CheckpointError(f'{path}: {size} bytes is too large for a checkpoint')
-        data = Path(path).read_bytes()
-    except OSError as error:
-        raise CheckpointError(f'cannot read checkpoint {path}: {error}') from error
-    try:
-        if len(data) < 8:
-            raise ValueError(f'{len(data)} bytes')
-        (header_size,) = struct.unpack('<Q', data[:8])
-        if header_size > len(data) - 8:
-            raise ValueError('header longer than the file')
-        header = json.loads(data[8:8 + header_size])
-        metadata = json.loads(header['__metadata__'][METADATA_KEY])
-        tensors = load_safetensors(data)
-    except Exception as error:  # safetensors raises its own, undocumented error types.
-        # Only a file that is not safetensors may be called a pickle: a safetensors header
-        # length can itself start with the pickle protocol byte 0x80.
-        if data[:4] == b'PK\x03\x04' or (data[:1] == b'\x80' and data[1:2] in b'\x02\x03\x04\x05'):
-            raise CheckpointError(f'{path} looks like a pickle / torch.save file; checkpoints '
-                                  'are safetensors and pickles are never loaded') from None
-        raise CheckpointError(f'{path} is truncated or not a valid macn_nav checkpoint: '
-                              f'{type(error).__name__}: {error}') from None
-    if not isinstance(metadata, dict):
-        raise CheckpointError(f'{path}: metadata is not a JSON object')
-    return metadata, tensors
-
-
-def _verified(path, kind: str) -> Tuple[dict, Dict[str, torch.Tensor]]:
-    metadata, tensors = _read(path)
-    if metadata.get('format') != FORMAT:
-        raise CheckpointError(f'{path}: not a {FORMAT} file')
-    if metadata.get('format_version') != FORMAT_VERSION:
-        raise CheckpointError(f'{path}: unknown format version {metadata.get("format_version")!r}'
-                              f' (this code reads version {FORMAT_VERSION})')
-    recorded = metadata.pop('sha256', None)
-    if recorded != _digest(metadata, tensors):
-        raise CheckpointError(f'{path}: sha256 mismatch, the file is corrupted')
-    if metadata.get('kind') != kind:
-        raise CheckpointError(f'{path} holds a {metadata.get("kind")!r}, expected {kind!r}')
-    for name, tensor in tensors.items():
-        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
-            raise CheckpointError(f'{path}: tensor {name!r} has NaN or Inf values')
-    return metadata, tensors
+def _tensors(arrays: Dict[str, np.ndarray]) -> Dict[str, torch.Tensor]:
+    return {name: torch.from_numpy(array) for name, array in arrays.items()}
 
 
 def _policy_from(path, metadata: dict, tensors: Dict[str, torch.Tensor]):
+    description = describe_policy(path, metadata)
     try:
-        config = ModelConfig.from_dict(metadata.get('model_config'))
-        policy = build_policy(Variant.parse(metadata.get('variant')), config,
-                              metadata.get('action_count'))
-        meta = CheckpointMeta(ActionSet.from_dict(metadata.get('action_set')),
-                              ScanSpec.from_dict(metadata.get('scan_spec')),
-                              metadata.get('provenance'))
-    except (ModelError, ActionSetError, ScanError, TypeError) as error:
+        policy = build_policy(description.variant, description.config,
+                              description.action_count)
+    except ModelError as error:
         raise CheckpointError(f'{path}: bad metadata: {error}') from None
-    if not isinstance(meta.provenance, dict):
-        raise CheckpointError(f'{path}: provenance must be a JSON object')
-    if len(meta.action_set) != policy.action_count or meta.scan_spec.beams != config.beams:
-        raise CheckpointError(f'{path}: action set or scan spec do not fit the model')
     expected = policy.state_dict()
     if set(tensors) != set(expected):
         missing, extra = sorted(set(expected) - set(tensors)), sorted(set(tensors) - set(expected))
@@ -230,18 +133,19 @@ def _policy_from(path, metadata: dict, tensors: Dict[str, torch.Tensor]):
                                   f'{list(tensor.shape)}, the model needs '
                                   f'{expected[name].dtype} {list(expected[name].shape)}')
     policy.load_state_dict(tensors, strict=True)
-    return policy.eval(), meta
+    return policy.eval(), description.meta
 
 
 def load_checkpoint(path) -> Tuple[MACNPolicy, CheckpointMeta]:
     """Verify and load a policy checkpoint; raises :class:`CheckpointError` if anything is off."""
-    metadata, tensors = _verified(path, 'policy')
-    return _policy_from(path, metadata, tensors)
+    metadata, arrays = read_verified(path, 'policy')
+    return _policy_from(path, metadata, _tensors(arrays))
 
 
 def load_training_state(path) -> TrainingState:
     """Verify and load a training state written by :func:`save_training_state`."""
-    metadata, tensors = _verified(path, 'training_state')
+    metadata, arrays = read_verified(path, 'training_state')
+    tensors = _tensors(arrays)
     policy_tensors = {name[len(POLICY_PREFIX):]: tensor for name, tensor in tensors.items()
                       if name.startswith(POLICY_PREFIX)}
     policy, meta = _policy_from(path, metadata, policy_tensors)
@@ -270,17 +174,3 @@ def load_training_state(path) -> TrainingState:
     policy.train()
     return TrainingState(policy, meta, {'state': state, 'param_groups': optimizer['param_groups']},
                          dict(counters))
-
-
-def weights_version(path, provenance: dict) -> str:
-    """
-    Name a checkpoint's weights: ``provenance['version']`` when set, else its content hash.
-
-    The hash form (``sha256:`` and 12 hex digits of the file) identifies the exact bytes, so two
-    different files never share a version.
-    """
-    version = provenance.get('version') if isinstance(provenance, dict) else None
-    if isinstance(version, str) and version:
-        return version
-    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    return f'sha256:{digest[:12]}'

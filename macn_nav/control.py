@@ -10,9 +10,10 @@ ones are refused, since the node's parameters were validated against those.
 
 Decisions run through :class:`macn_nav.model.numpy_step.NumpyStep` over the policy's parameters,
 not :meth:`MACNPolicy.act`: at batch 1, once per scan, torch's per-op dispatch is most of the
-cost of a step (BENCHMARKS.md, "Control loop over DDS"). The numpy step needs no trace, so a new
-module drives from its first scan: loading an update costs a checkpoint read and ~0.6 ms to make
-its step (one step taken included), in the loader thread.
+cost of a step (BENCHMARKS.md, "Control loop over DDS"). The step is built straight from the
+checkpoint's verified arrays (:func:`load_weights`): no torch model is built, and nothing here
+imports torch, so the policy node starts without it and an update costs its loader thread a
+file read and verification plus ~0.6 ms to make the step (one step taken included).
 """
 
 import math
@@ -20,11 +21,12 @@ import threading
 from typing import NamedTuple, Optional, Tuple
 
 from macn_nav.actions import ActionSet
-from macn_nav.checkpoint import load_checkpoint, weights_version
+from macn_nav.checkpoint_file import CheckpointError, describe_policy, read_verified
+from macn_nav.checkpoint_file import weights_version
+from macn_nav.model.config import ModelError
 from macn_nav.model.numpy_step import NumpyStep
 from macn_nav.scan import ScanSpec
 import numpy as np
-import torch
 
 
 class WeightsError(ValueError):
@@ -33,9 +35,6 @@ class WeightsError(ValueError):
 
 class Weights(NamedTuple):
     """A loaded, verified checkpoint ready to drive."""
-
-    policy: torch.nn.Module
-    """The MACN policy in eval mode."""
 
     action_set: ActionSet
     """The action set it was trained with."""
@@ -50,15 +49,21 @@ class Weights(NamedTuple):
     """Where it was loaded from."""
 
     step: NumpyStep
-    """The batch-1 decision step over ``policy``'s parameters."""
+    """The batch-1 decision step over the checkpoint's parameters."""
 
 
 def load_weights(path) -> Weights:
     """Load and verify a checkpoint; raises ``CheckpointError`` with the reason when refused."""
-    policy, meta = load_checkpoint(path)
-    policy.eval()
-    return Weights(policy, meta.action_set, meta.scan_spec,
-                   weights_version(path, meta.provenance), str(path), NumpyStep(policy))
+    metadata, arrays = read_verified(path, 'policy')
+    description = describe_policy(path, metadata)
+    try:
+        step = NumpyStep(arrays, description.config, description.variant,
+                         description.action_count)
+    except ModelError as error:
+        raise CheckpointError(f'{path}: {error}') from None
+    meta = description.meta
+    return Weights(meta.action_set, meta.scan_spec, weights_version(path, meta.provenance),
+                   str(path), step)
 
 
 class Step(NamedTuple):

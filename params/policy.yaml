@@ -17,6 +17,5 @@ policy_node:
     scan.range_max: 5.6       # m
     scan.max_invalid_share: 0.5   # invalid (NaN, negative) share in view that refuses a scan, [0, 1]
     scan.max_too_close_share: 0.5   # too-close (< range_min, -inf) share that refuses it, [0, 1]
-    torch_threads: 1          # [1, 16]
     greedy: false             # most likely action instead of sampling
     seed: 0

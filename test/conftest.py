@@ -28,14 +28,17 @@ PROCESS_FIXTURES = frozenset({'launch', 'ros_node', 'ros_domain'})
 
 def pytest_collection_modifyitems(config, items):
     """
-    Mark every test that touches DDS as ``ros`` (process level); the rest are unit tests.
+    Mark every test that touches DDS as ``ros`` (process level); run ``long`` modules first.
 
     ``make unit`` runs ``-m 'not ros'``: the ROS-free core alone. A module whose tests are
     process level without these fixtures says so with ``pytestmark = pytest.mark.ros``.
+    ``make test`` hands whole modules to two workers in collection order; a minute-long module
+    taken last would leave one worker idle while the other finishes it.
     """
     for item in items:
         if PROCESS_FIXTURES.intersection(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.ros)
+    items.sort(key=lambda item: item.get_closest_marker('long') is None)  # stable: order kept
 
 
 @pytest.fixture(autouse=True)

@@ -7,10 +7,12 @@ import pickle
 import stat
 import struct
 
+from macn_nav import checkpoint_file
 from macn_nav.actions import ActionSet
 from macn_nav.atomic import write_atomically
 from macn_nav.checkpoint import (CheckpointError, CheckpointMeta, load_checkpoint,
                                  load_training_state, save_checkpoint, save_training_state)
+from macn_nav.control import load_weights
 from macn_nav.model.config import ModelConfig
 from macn_nav.model.policy import build_policy
 from macn_nav.rl.config import A2CConfig
@@ -23,6 +25,9 @@ import torch
 
 SMALL = ModelConfig(encoder_channels=4, feature_size=8, vi_iterations=2, controller_size=16,
                     memory_slots=8, word_size=4, read_heads=1, dense_size=16, auxiliary_size=8)
+LOADERS = (load_checkpoint, load_weights)
+"""The torch model's loader (training, the learner) and the robot's (the policy node)."""
+
 META = CheckpointMeta(ActionSet(0.3, (-1.0, 0.0, 1.0)), ScanSpec(range_max=4.0),
                       {'world': 'circuit2', 'updates': 12})
 
@@ -127,8 +132,9 @@ def test_truncated_files_are_refused(saved):
     data = saved.read_bytes()
     for length in (0, 7, 100, len(data) // 2, len(data) - 1):
         saved.write_bytes(data[:length])
-        with pytest.raises(CheckpointError):
-            load_checkpoint(saved)
+        for load in LOADERS:
+            with pytest.raises(CheckpointError):
+                load(saved)
 
 
 def test_flipped_bytes_are_refused(saved):
@@ -139,8 +145,9 @@ def test_flipped_bytes_are_refused(saved):
         corrupted = bytearray(data)
         corrupted[position] ^= 0xFF
         saved.write_bytes(bytes(corrupted))
-        with pytest.raises(CheckpointError):
-            load_checkpoint(saved)
+        for load in LOADERS:
+            with pytest.raises(CheckpointError):
+                load(saved)
 
 
 def test_non_finite_tensors_are_refused(tmp_path, policy):
@@ -158,19 +165,21 @@ def test_non_finite_tensors_are_refused(tmp_path, policy):
 
 def rewrite(path, policy, meta, change_tensors=None, change_metadata=None):
     """Save, then rewrite with changed tensors / metadata and a *correct* digest."""
-    from macn_nav import checkpoint
     save_checkpoint(path, policy, meta)
-    metadata, tensors = checkpoint._read(path)
+    metadata, arrays = checkpoint_file._read(path)
+    tensors = {name: torch.from_numpy(array) for name, array in arrays.items()}
     metadata.pop('sha256')
     if change_tensors:
         change_tensors(tensors)
     if change_metadata:
         change_metadata(metadata)
-    metadata['sha256'] = checkpoint._digest(metadata, tensors)
+    metadata['sha256'] = checkpoint_file.digest(
+        metadata, {name: tensor.numpy() for name, tensor in tensors.items()})
     save_file(tensors, str(path), metadata={'macn_nav': json.dumps(metadata)})
 
 
-def test_wrong_shapes_and_names_are_refused(tmp_path, policy):
+def test_wrong_shapes_and_names_are_refused_by_the_model_and_the_robot(tmp_path, policy):
+    """The torch model (training, the learner) and the numpy step (the policy node) alike."""
     path = tmp_path / 'shape.safetensors'
 
     def widen(tensors):
@@ -178,18 +187,24 @@ def test_wrong_shapes_and_names_are_refused(tmp_path, policy):
     rewrite(path, policy, META, change_tensors=widen)
     with pytest.raises(CheckpointError, match='actor.bias'):
         load_checkpoint(path)
+    with pytest.raises(CheckpointError, match='actor.bias'):
+        load_weights(path)
 
     def drop(tensors):
         del tensors['critic.bias']
     rewrite(path, policy, META, change_tensors=drop)
     with pytest.raises(CheckpointError, match='missing'):
         load_checkpoint(path)
+    with pytest.raises(CheckpointError, match="needs parameter 'critic.bias'"):
+        load_weights(path)
 
     def other_size(metadata):
         metadata['model_config']['dense_size'] = 32
     rewrite(path, policy, META, change_metadata=other_size)
     with pytest.raises(CheckpointError, match='tensor'):
         load_checkpoint(path)
+    with pytest.raises(CheckpointError, match="'dense.0.weight'"):
+        load_weights(path)
 
 
 def test_unknown_versions_and_bad_metadata_are_refused(tmp_path, policy):
@@ -199,13 +214,16 @@ def test_unknown_versions_and_bad_metadata_are_refused(tmp_path, policy):
         lambda metadata: metadata.update(format='other'),
         lambda metadata: metadata.update(variant='dqn'),
         lambda metadata: metadata.update(action_count=4),
+        lambda metadata: metadata.update(action_count='5'),
+        lambda metadata: metadata.update(action_count=True),
         lambda metadata: metadata['scan_spec'].update(beams=50),
         lambda metadata: metadata.update(kind='training_state'),
     ]
     for change in changes:
         rewrite(path, policy, META, change_metadata=change)
-        with pytest.raises(CheckpointError):
-            load_checkpoint(path)
+        for load in LOADERS:
+            with pytest.raises(CheckpointError):
+                load(path)
 
 
 def test_pickles_and_foreign_files_are_refused(tmp_path, policy):
@@ -218,8 +236,9 @@ def test_pickles_and_foreign_files_are_refused(tmp_path, policy):
     for name, write in cases.items():
         path = tmp_path / name
         write(path)
-        with pytest.raises(CheckpointError):
-            load_checkpoint(path)
+        for load in LOADERS:
+            with pytest.raises(CheckpointError):
+                load(path)
     with pytest.raises(CheckpointError):
         load_checkpoint(tmp_path / 'missing.safetensors')
 

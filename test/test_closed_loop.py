@@ -6,11 +6,14 @@ import sys
 
 from macn_nav.bags import BagReader
 from macn_nav.events import Decision
+import pytest
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from checkpoints import write_checkpoint  # noqa: I100 - test helper module
 from ros_harness import ros_environment  # noqa: I100
+
+pytestmark = pytest.mark.long  # the shipped weights' five episodes over DDS, ~55 s
 
 
 def test_bringup_runs_episodes_end_to_end_and_records_them(ros_domain, tmp_path):

@@ -1,7 +1,7 @@
 """The batch-1 controller behind policy_node: memory resets, weight swaps, non-finite output."""
 
 from macn_nav.actions import ActionSet
-from macn_nav.checkpoint import weights_version
+from macn_nav.checkpoint import load_checkpoint, weights_version
 from macn_nav.control import Controller, load_weights, Weights, WeightsError
 from macn_nav.model.numpy_step import NumpyStep
 from macn_nav.model.policy import build_policy
@@ -15,11 +15,11 @@ from checkpoints import write_checkpoint  # noqa: I100 - test helper module
 SCAN = np.full(100, 0.5, dtype=np.float32)
 
 
-def weights(version, seed=0, actions=5):
+def weights(version, seed=0, actions=5, policy=None):
     torch.manual_seed(seed)
-    policy = build_policy('ma_ac_ar', action_count=actions).eval()
-    return Weights(policy, ActionSet(angular_rates=tuple(np.linspace(-1, 1, actions))),
-                   ScanSpec(), version, f'/{version}', NumpyStep(policy))
+    policy = policy or build_policy('ma_ac_ar', action_count=actions).eval()
+    return Weights(ActionSet(angular_rates=tuple(np.linspace(-1, 1, actions))),
+                   ScanSpec(), version, f'/{version}', NumpyStep.from_policy(policy))
 
 
 def test_first_decision_starts_an_episode_and_the_next_does_not():
@@ -58,9 +58,10 @@ def test_incompatible_weights_are_refused_and_the_old_keep_driving():
 
 
 def test_non_finite_output_gives_no_decision_and_resets_the_memory():
-    broken = weights('broken')
-    with torch.no_grad():
-        for parameter in broken.policy.parameters():
+    policy = build_policy('ma_ac_ar', action_count=5).eval()
+    broken = weights('broken', policy=policy)
+    with torch.no_grad():  # the step reads views of the parameters: it sees the change
+        for parameter in policy.parameters():
             parameter.fill_(float('inf'))
     controller = Controller(broken)
     assert controller.decide(SCAN) is None
@@ -83,11 +84,11 @@ def test_loaded_weights_carry_their_version(tmp_path):
 
 def test_decisions_follow_the_loaded_weights(tmp_path):
     first = load_weights(write_checkpoint(tmp_path / 'a.safetensors', version='a', seed=0))
-    second = load_weights(write_checkpoint(tmp_path / 'b.safetensors', version='b', seed=1))
+    path = write_checkpoint(tmp_path / 'b.safetensors', version='b', seed=1)
+    second, _ = load_checkpoint(path)
     controller = Controller(first, greedy=True)
-    controller.offer(second, now=True)
+    controller.offer(load_weights(path), now=True)
     step = controller.decide(SCAN)
-    state = second.policy.initial_state(1)
-    expected = second.policy.act(SCAN, state, episode_start=True, greedy=True)
+    expected = second.act(SCAN, second.initial_state(1), episode_start=True, greedy=True)
     assert step.version == 'b' and step.action == int(expected.actions[0])
     np.testing.assert_allclose(step.probabilities, expected.probabilities[0], atol=1e-6)

@@ -3,6 +3,7 @@
 import threading
 
 from macn_nav.control import Controller
+from macn_nav.model import build_policy
 import numpy as np
 import torch
 
@@ -17,12 +18,12 @@ MAX_DECISIONS = 50_000
 """Give up there: a swapper that cannot get between decisions at all is a failure."""
 
 
-def replay(weights_by_version, inputs, steps):
-    """Probabilities of each step recomputed from scratch, episode by episode."""
+def replay(policies, inputs, steps):
+    """Probabilities of each step recomputed by the torch model, episode by episode."""
     recomputed = []
     state = None
     for model_input, step in zip(inputs, steps):
-        policy = weights_by_version[step.version].policy
+        policy = policies[step.version]
         if step.episode_start:
             state = policy.initial_state(1)
         result = policy.act(model_input, state, episode_start=step.episode_start, greedy=True)
@@ -32,7 +33,9 @@ def replay(weights_by_version, inputs, steps):
 
 
 def test_every_decision_is_computed_by_the_weights_it_names_with_their_own_memory():
-    candidates = {'a': weights('a', seed=0), 'b': weights('b', seed=1)}
+    policies = {version: build_policy('ma_ac_ar', action_count=5, seed=seed).eval()
+                for version, seed in (('a', 0), ('b', 1))}
+    candidates = {version: weights(version, policy=policy) for version, policy in policies.items()}
     controller = Controller(candidates['a'])
     swaps_done = [0]
     stop = threading.Event()
@@ -72,5 +75,5 @@ def test_every_decision_is_computed_by_the_weights_it_names_with_their_own_memor
             assert steps[index].episode_start, f'decision {index} changed weights mid-episode'
     reported = np.array([step.probabilities for step in steps])
     with torch.no_grad():
-        np.testing.assert_allclose(reported, replay(candidates, inputs, steps), rtol=1e-5,
+        np.testing.assert_allclose(reported, replay(policies, inputs, steps), rtol=1e-5,
                                    atol=1e-7)

@@ -30,6 +30,8 @@ import yaml
 from checkpoints import write_checkpoint  # noqa: I100 - test helper module
 from ros_harness import policy_values
 
+pytestmark = pytest.mark.long  # learning nodes over DDS, ~65 s
+
 SPEC = ScanSpec()
 RATE = 10.0
 

@@ -3,8 +3,8 @@
 import warnings
 
 from macn_nav.model import build_policy, ModelConfig, ModelError
-from macn_nav.model.numpy_step import NumpyStep
-from macn_nav.model.policy import map_state
+from macn_nav.model.numpy_step import NumpyStep, parameter_shapes
+from macn_nav.model.state import map_state
 from macn_nav.model.step_kernels import compile_kernels, memory_step, value_iteration
 from macn_nav.model.traced import eager_step
 import numpy as np
@@ -45,7 +45,7 @@ def assert_same_step(numpy_result, eager_result):
 @pytest.mark.parametrize('critic', ['shared', 'separate'])
 def test_each_step_equals_the_eager_step_from_the_same_state(variant, critic):
     policy = build_policy(variant, ModelConfig(critic=critic), 5, seed=1).eval()
-    step = NumpyStep(policy)
+    step = NumpyStep.from_policy(policy)
     state = policy.initial_state(1)
     with torch.inference_mode():
         for scan in scans(30):
@@ -56,7 +56,7 @@ def test_each_step_equals_the_eager_step_from_the_same_state(variant, critic):
 
 def test_a_run_of_its_own_stays_with_the_eager_run():
     policy = build_policy('ma_ac_ar', ModelConfig(), 5, seed=3).eval()
-    step = NumpyStep(policy)
+    step = NumpyStep.from_policy(policy)
     state, numpy_state = policy.initial_state(1), step.initial_state()
     with torch.inference_mode():
         for scan in scans(40, seed=4):
@@ -67,7 +67,7 @@ def test_a_run_of_its_own_stays_with_the_eager_run():
 
 def test_the_step_reads_weights_loaded_into_its_policy():
     policy = build_policy('ma_ac_ar', ModelConfig(), 5, seed=0).eval()
-    step = NumpyStep(policy)
+    step = NumpyStep.from_policy(policy)
     scan = scans(1)[0]
     before = step.step(scan, step.initial_state())[0]
     other = build_policy('ma_ac_ar', ModelConfig(), 5, seed=7).eval()
@@ -81,7 +81,7 @@ def test_the_step_reads_weights_loaded_into_its_policy():
 
 def test_greedy_decisions_are_the_actions_act_takes():
     policy = build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval()
-    step = NumpyStep(policy)
+    step = NumpyStep.from_policy(policy)
     state, numpy_state = policy.initial_state(1), step.initial_state()
     for index, scan in enumerate(scans(40, seed=6)):
         start = index % 15 == 0
@@ -93,7 +93,7 @@ def test_greedy_decisions_are_the_actions_act_takes():
 
 
 def test_sampled_decisions_invert_the_cdf_at_the_generators_draws():
-    step = NumpyStep(build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval())
+    step = NumpyStep.from_policy(build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval())
     draws = np.random.default_rng(5)
     generator, state, actions = np.random.default_rng(5), step.initial_state(), []
     for scan in scans(200, seed=6):
@@ -107,7 +107,7 @@ def test_sampled_decisions_invert_the_cdf_at_the_generators_draws():
 
 def test_an_episode_start_resets_the_memory():
     policy = build_policy('ma_ac', ModelConfig(), 5, seed=0).eval()
-    step = NumpyStep(policy)
+    step = NumpyStep.from_policy(policy)
     scan = scans(1)[0]
     fresh = step.decide(scan, step.initial_state(), greedy=True)
     worn = step.initial_state()
@@ -127,7 +127,7 @@ def test_an_episode_start_resets_the_memory():
     (np.r_[np.full(99, 0.5), 1.5], r'normalised into \[0, 1\]'),
 ])
 def test_bad_scans_are_refused_with_the_reason(scan, reason):
-    step = NumpyStep(build_policy('ac', ModelConfig(), 5, seed=0).eval())
+    step = NumpyStep.from_policy(build_policy('ac', ModelConfig(), 5, seed=0).eval())
     with pytest.raises(ModelError, match=reason):
         step.decide(scan, step.initial_state())
 
@@ -137,7 +137,7 @@ def test_non_finite_weights_give_non_finite_outputs_without_warnings():
     with torch.no_grad():
         for parameter in policy.parameters():
             parameter.fill_(float('inf'))
-    step = NumpyStep(policy)
+    step = NumpyStep.from_policy(policy)
     with warnings.catch_warnings():
         warnings.simplefilter('error')
         decision = step.decide(scans(1)[0], step.initial_state())
@@ -147,8 +147,36 @@ def test_non_finite_weights_give_non_finite_outputs_without_warnings():
 def test_compiling_ahead_covers_every_kernel_call_of_the_step():
     compile_kernels()
     compiled = {kernel: list(kernel.signatures) for kernel in (value_iteration, memory_step)}
-    step = NumpyStep(build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval())
+    step = NumpyStep.from_policy(build_policy('ma_ac_ar', ModelConfig(), 5, seed=2).eval())
     state = step.initial_state()
     for scan in scans(3, seed=5):
         state = step.decide(scan, state).state
     assert {kernel: list(kernel.signatures) for kernel in compiled} == compiled
+
+
+@pytest.mark.parametrize('variant', VARIANTS)
+@pytest.mark.parametrize('config', [ModelConfig(), ModelConfig(
+    beams=60, grid_rows=6, encoder_channels=4, feature_size=12, vi_actions=3, value_pool=3,
+    controller_size=10, memory_slots=5, word_size=3, read_heads=1, dense_size=7,
+    critic='separate')])
+def test_the_shapes_the_step_checks_are_the_torch_models(variant, config):
+    policy = build_policy(variant, config, 4, seed=0)
+    expected = {name: tuple(tensor.shape) for name, tensor in policy.state_dict().items()
+                if not name.startswith('auxiliary.')}
+    assert parameter_shapes(config, policy.variant, 4) == expected
+
+
+def test_a_missing_or_misshapen_parameter_is_refused_before_any_step():
+    policy = build_policy('ma_ac_ar', ModelConfig(), 5, seed=0).eval()
+    arrays = {name: tensor.numpy() for name, tensor in policy.state_dict().items()}
+    with pytest.raises(ModelError, match="needs parameter 'core.interface.bias'"):
+        NumpyStep({name: array for name, array in arrays.items()
+                   if name != 'core.interface.bias'}, policy.config, policy.variant, 5)
+    with pytest.raises(ModelError, match=r"'core.interface.weight' is float32 \[52, 128\]"):
+        NumpyStep({**arrays, 'core.interface.weight': arrays['core.interface.weight'][:52]},
+                  policy.config, policy.variant, 5)
+    with pytest.raises(ModelError, match=r"'actor.bias' is float64 \[5\]"):
+        NumpyStep({**arrays, 'actor.bias': arrays['actor.bias'].astype(np.float64)},
+                  policy.config, policy.variant, 5)
+    with pytest.raises(ModelError, match="'actor.weight'"):
+        NumpyStep(arrays, policy.config, policy.variant, 4)

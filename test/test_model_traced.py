@@ -3,7 +3,7 @@
 import copy
 
 from macn_nav.model import build_policy, ModelConfig
-from macn_nav.model.policy import map_state
+from macn_nav.model.state import map_state
 from macn_nav.model.traced import eager_step, flatten_state, traced_step
 import numpy as np
 import pytest

@@ -25,6 +25,8 @@ from macn_nav.sweep.grid import grid_from_dict, GridError, load_grid, Trial
 import pytest
 import yaml
 
+pytestmark = pytest.mark.long  # two Ray sweeps, ~50 s each
+
 SWEEP = [sys.executable, '-m', 'macn_nav.cli.sweep']
 # Two variants x two seeds of 240 env steps (2 envs, 30-step episodes): seconds each.
 TINY = {'worlds': ['circuit'], 'variants': ['ma_ac_ar', 'ac'], 'seeds': [0, 1], 'steps': 240,

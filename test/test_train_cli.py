@@ -15,6 +15,8 @@ import pytest
 from sim_bridge.scripted import PathTeacher
 import yaml
 
+pytestmark = pytest.mark.long  # shipped weights driven in six cases, ~55 s
+
 TINY = ['--world', 'circuit', '--variant', 'ma_ac_ar', '--num-envs', '2', '--no-progress']
 # Episodes capped at 40 steps: a few 30-step rollouts of 2 envs finish several of them.
 TINY_PRESET = """

@@ -172,7 +172,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                   f'{len(metadata.files)} file(s)')
             return 0
         if args.command == 'evaluate':
-            from macn_nav.checkpoint import CheckpointError
+            from macn_nav.checkpoint_file import CheckpointError
             from macn_nav.finetune.config import LearningError
             from macn_nav.finetune.open_loop import open_loop_agreement
             try:

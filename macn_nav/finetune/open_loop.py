@@ -20,17 +20,15 @@ from macn_nav.events import DECISION_TOPIC
 from macn_nav.finetune.config import LearningError
 from macn_nav.finetune.recorded import read_run, SCAN
 import numpy as np
-import torch
 
 
-def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan', torch_threads=1) -> dict:
+def open_loop_agreement(bag_path, checkpoint, scan_topic='/scan') -> dict:
     """
     Compare ``checkpoint`` with the decisions recorded in ``bag_path``; returns the figures.
 
-    ``torch_threads`` should be the policy node's (default 1): the thread count changes the
-    float rounding of a forward pass, which the recurrent state carries on.
+    The checkpoint decides through the policy node's own numpy step, so a run with the weights
+    that drove the recording repeats its distributions to float rounding.
     """
-    torch.set_num_threads(torch_threads)
     weights = load_weights(checkpoint)
     scans, decisions, refused = {}, [], 0
     for record in read_run(bag_path, weights.spec, scan_topic, events=False):

@@ -23,13 +23,26 @@ Usage (the ROS policy node, the sim trainer and the on-robot learner all use thi
 ``ma_ac``, ``ma_ac_ar`` (:class:`Variant`). Bad input raises :class:`ModelError`.
 Training uses :meth:`MACNPolicy.unroll` through :mod:`macn_nav.rl`; weights are saved and
 loaded by :mod:`macn_nav.checkpoint`.
+
+The names below load their module on first use, so that the torch-free parts (``config``,
+``state``, ``numpy_step``: what the policy node drives with) import without torch.
 """
 
-from macn_nav.model.config import ModelConfig, ModelError, Variant
-from macn_nav.model.memory import DNCState, LSTMState, MemoryState
-from macn_nav.model.policy import (ActResult, build_policy, detach_state, MACNPolicy,
-                                   RecurrentState, reset_state, Unroll)
+import importlib
 
-__all__ = ['ActResult', 'build_policy', 'detach_state', 'DNCState', 'LSTMState', 'MACNPolicy',
-           'MemoryState', 'ModelConfig', 'ModelError', 'RecurrentState', 'reset_state', 'Unroll',
-           'Variant']
+_HOMES = {
+    'ModelConfig': 'config', 'ModelError': 'config', 'Variant': 'config',
+    'DNCState': 'state', 'LSTMState': 'state', 'MemoryState': 'state',
+    'RecurrentState': 'state',
+    'ActResult': 'policy', 'build_policy': 'policy', 'detach_state': 'policy',
+    'MACNPolicy': 'policy', 'reset_state': 'policy', 'Unroll': 'policy',
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    return getattr(importlib.import_module(f'{__name__}.{home}'), name)

@@ -23,57 +23,11 @@ multiplying it with 0 (:func:`macn_nav.model.policy.reset_state`).
 
 from typing import NamedTuple
 
+from macn_nav.model.state import (DNCState, interface_size, LSTMState, MemoryState, NORM_FLOOR,
+                                  READ_MODES, USAGE_FLOOR, zero_memory)
 import torch
 from torch import nn
 from torch.nn import functional
-
-READ_MODES = 3
-"""Read modes per head, in the order (backward, content, forward)."""
-
-USAGE_FLOOR = 1e-6
-"""Lower bound mixed into usage before allocation so that its product stays differentiable."""
-
-NORM_FLOOR = 1e-6
-"""Added to norms in cosine similarity so that an all-zero memory row has similarity 0."""
-
-
-class LSTMState(NamedTuple):
-    """State of an LSTM cell; both tensors ``(B, hidden)``."""
-
-    hidden: torch.Tensor
-    cell: torch.Tensor
-
-
-class MemoryState(NamedTuple):
-    """External memory and its addressing state for a batch of ``B``."""
-
-    memory: torch.Tensor
-    """``M``, shape ``(B, N, W)``."""
-
-    usage: torch.Tensor
-    """``u``, shape ``(B, N)``, each entry in ``[0, 1]``."""
-
-    link: torch.Tensor
-    """``L``, shape ``(B, N, N)``; ``L[i, j]``: how much slot ``i`` was written after ``j``."""
-
-    precedence: torch.Tensor
-    """``p``, shape ``(B, N)``: degree to which each slot was the last written."""
-
-    write_weights: torch.Tensor
-    """``w^w``, shape ``(B, N)``."""
-
-    read_weights: torch.Tensor
-    """``w^r``, shape ``(B, R, N)``."""
-
-    read_vectors: torch.Tensor
-    """``r``, shape ``(B, R, W)``."""
-
-
-class DNCState(NamedTuple):
-    """Recurrent state of the MA variants: controller LSTM plus memory."""
-
-    controller: LSTMState
-    access: MemoryState
 
 
 class Interface(NamedTuple):
@@ -197,7 +151,7 @@ class MemoryAccess(nn.Module):
     @property
     def interface_size(self) -> int:
         """Length of the flat interface vector the controller emits."""
-        return self.read_heads * (self.word_size + 1 + 1 + READ_MODES) + 3 * self.word_size + 3
+        return interface_size(self.word_size, self.read_heads)
 
     def parse_interface(self, flat: torch.Tensor) -> Interface:
         """Squash a raw ``(B, interface_size)`` controller output into an :class:`Interface`."""
@@ -205,13 +159,8 @@ class MemoryAccess(nn.Module):
 
     def initial_state(self, batch: int, device=None) -> MemoryState:
         """All-zero memory state for ``batch`` sequences."""
-        slots, word, heads = self.slots, self.word_size, self.read_heads
-
-        def zeros(*shape):
-            return torch.zeros(batch, *shape, device=device)
-
-        return MemoryState(zeros(slots, word), zeros(slots), zeros(slots, slots), zeros(slots),
-                           zeros(slots), zeros(heads, slots), zeros(heads, word))
+        return zero_memory(batch, self.slots, self.word_size, self.read_heads,
+                           lambda *shape: torch.zeros(*shape, device=device))
 
     def forward(self, state: MemoryState, interface: Interface) -> MemoryState:
         """Write, update links, then read; returns the new state (read vectors included)."""

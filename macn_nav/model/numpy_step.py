@@ -13,8 +13,10 @@ each through the dispatcher, which between two scans falls out of the CPU's cach
   its equations in the same order) are one compiled call each
   (:mod:`macn_nav.model.step_kernels`), the LSTM controller and the heads numpy on vectors.
 
-It reads the policy's parameters through numpy views of their storage, so a ``load_state_dict``
-into the module (what the node's weight swaps do) is seen by the next decision. Outputs equal
+It is built from a checkpoint's arrays (:func:`macn_nav.control.load_weights`: no torch model,
+no torch import) or from a torch policy's parameters (:meth:`NumpyStep.from_policy`, views of
+their storage); every parameter's shape is checked against :func:`parameter_shapes` first, since
+the compiled kernels do not check bounds. Outputs equal
 the eager model's to float32 rounding (``test/test_model_numpy_step.py``: probabilities and
 values to 1e-6, the state to 1e-5 relative, over 30 steps); so, unlike the trace, sampled
 decisions equal ``act``'s only where a probability is not within that of its draw, which is why
@@ -25,11 +27,11 @@ State is the policy's own :class:`LSTMState` / :class:`DNCState` with numpy arra
 ``(1, ...)`` shapes; :meth:`NumpyStep.initial_state` makes the zero state.
 """
 
-from typing import NamedTuple, Optional
+from typing import Dict, NamedTuple, Optional, Tuple
 
 from macn_nav.model.config import ModelError
-from macn_nav.model.memory import DNCState, LSTMState, MemoryState
-from macn_nav.model.policy import map_state
+from macn_nav.model.state import (DNCState, interface_size, LSTMState, map_state, MemoryState,
+                                  zero_state)
 from macn_nav.model.step_kernels import memory_step, value_iteration
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
@@ -74,22 +76,84 @@ def _neighbourhoods(padded: np.ndarray) -> np.ndarray:
                       (stride_c, stride_y, stride_x, stride_y, stride_x), writeable=False)
 
 
+def parameter_shapes(config, variant, action_count: int) -> Dict[str, Tuple[int, ...]]:
+    """
+    Give the ``state_dict`` name and shape of every parameter the step reads.
+
+    The step's compiled kernels do not check bounds, so a parameter is checked against this
+    before any is used; ``test/test_model_numpy_step.py`` holds it equal to the torch model's.
+    """
+    channels, features = config.encoder_channels, config.feature_size
+    hidden, pool = config.controller_size, config.value_pool
+    local_values = (config.grid_rows // pool) * (config.grid_columns // pool)
+    shapes = {
+        'encoder.convolutions.0.weight': (channels, 1, 3, 3),
+        'encoder.convolutions.0.bias': (channels,),
+        'encoder.convolutions.2.weight': (channels, channels, 3, 3),
+        'encoder.convolutions.2.bias': (channels,),
+        'encoder.features.1.weight': (features, channels * config.beams),
+        'encoder.features.1.bias': (features,),
+        'encoder.reward_map.weight': (1, channels, 1, 1),
+        'encoder.reward_map.bias': (1,),
+        'encoder.transition.weight': (config.vi_actions * 9, features),
+        'encoder.transition.bias': (config.vi_actions * 9,),
+    }
+    inputs, outputs = features + local_values, hidden
+    prefix = 'core.'
+    if variant.memory:
+        reads = config.read_heads * config.word_size
+        inputs, outputs, prefix = inputs + reads, outputs + reads, 'core.controller.'
+        interface = interface_size(config.word_size, config.read_heads)
+        shapes.update({'core.interface.weight': (interface, hidden),
+                       'core.interface.bias': (interface,)})
+    shapes.update({prefix + 'weight_ih': (4 * hidden, inputs),
+                   prefix + 'weight_hh': (4 * hidden, hidden),
+                   prefix + 'bias_ih': (4 * hidden,), prefix + 'bias_hh': (4 * hidden,)})
+    heads = ('dense.0', 'critic_dense.0') if config.critic == 'separate' else ('dense.0',)
+    for head in heads:
+        shapes.update({head + '.weight': (config.dense_size, outputs),
+                       head + '.bias': (config.dense_size,)})
+    shapes.update({'actor.weight': (action_count, config.dense_size),
+                   'actor.bias': (action_count,),
+                   'critic.weight': (1, config.dense_size), 'critic.bias': (1,)})
+    return shapes
+
+
 class NumpyStep:
     """
     One policy's batch-1 step in numpy; not thread-safe (it owns scratch buffers).
 
-    :param policy: a :class:`macn_nav.model.policy.MACNPolicy`; it must outlive this object
-        and keep its parameter storage (``load_state_dict`` does; ``.to()`` does not).
+    :param parameters: the policy's ``state_dict`` names -> float32 arrays (a checkpoint's
+        tensors, :func:`macn_nav.checkpoint_file.read_policy`); the step keeps views of them.
+        Names it does not use (the auxiliary heads) are ignored.
+    :param config: the policy's :class:`macn_nav.model.ModelConfig`.
+    :param variant: its :class:`macn_nav.model.Variant`.
+    :raises ModelError: a parameter the step needs is missing, not float32, or does not fit
+        ``config`` (the first step, taken here, multiplies every one).
     """
 
-    def __init__(self, policy):
-        config = policy.config
-        parameters = {name: tensor.detach().numpy()
-                      for name, tensor in policy.named_parameters()}
-        if any(array.dtype != np.float32 for array in parameters.values()):
-            raise ModelError('the numpy step needs float32 parameters')
-        self.policy = policy
-        self.memory = policy.variant.memory
+    def __init__(self, parameters, config, variant, action_count):
+        for name, shape in parameter_shapes(config, variant, action_count).items():
+            array = parameters.get(name)
+            if array is None:
+                raise ModelError(f'the {variant.value} step needs parameter {name!r}')
+            if array.dtype != np.float32 or array.shape != shape:
+                raise ModelError(f'parameter {name!r} is {array.dtype} {list(array.shape)}, the '
+                                 f'{variant.value} step needs float32 {list(shape)}')
+        self._build(parameters, config, variant)
+
+    @classmethod
+    def from_policy(cls, policy):
+        """
+        Make the step of a :class:`macn_nav.model.policy.MACNPolicy`, over views of its parameters.
+
+        A ``load_state_dict`` into the module is seen by the next decision; ``.to()`` is not.
+        """
+        return cls({name: tensor.detach().numpy() for name, tensor in policy.state_dict().items()},
+                   policy.config, policy.variant, policy.action_count)
+
+    def _build(self, parameters, config, variant):
+        self.memory = variant.memory
         self.beams = config.beams
         self.rows, self.columns = config.grid_rows, config.grid_columns
         self.vi_actions, self.vi_iterations = config.vi_actions, config.vi_iterations
@@ -119,7 +183,7 @@ class NumpyStep:
             self.interface = (weight('core.interface.weight'), weight('core.interface.bias'))
         self.dense = (weight('dense.0.weight'), weight('dense.0.bias'))
         self.critic_dense = ((weight('critic_dense.0.weight'), weight('critic_dense.0.bias'))
-                             if policy.critic_dense is not None else None)
+                             if config.critic == 'separate' else None)
         self.actor = (weight('actor.weight'), weight('actor.bias'))
         self.critic = (weight('critic.weight'), weight('critic.bias'))
 
@@ -130,7 +194,8 @@ class NumpyStep:
         self.values = np.zeros((self.rows, self.columns), np.float32)
         self.padded_values = np.zeros((self.rows + 2, self.columns + 2), np.float32)
         self.cells = cells
-        self.zero_state = map_state(lambda tensor: tensor.numpy(), policy.initial_state(1))
+        self.zero_state = zero_state(config, self.memory,
+                                     lambda *shape: np.zeros(shape, np.float32))
         self.generator = np.random.default_rng()
         # The compiled kernels load (or compile) on their first call: here, not at a first scan.
         with np.errstate(all='ignore'):

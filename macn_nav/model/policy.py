@@ -24,27 +24,19 @@ path that recomputes ``T`` steps from a saved state (used by the update).
 """
 
 import math
-from typing import NamedTuple, Optional, Union
+from typing import NamedTuple, Optional
 
 from macn_nav.model.auxiliary import AuxiliaryHeads
 from macn_nav.model.config import ModelConfig, ModelError, Variant
 from macn_nav.model.encoder import ScanEncoder
-from macn_nav.model.memory import DNC, DNCState, LSTMState
+from macn_nav.model.memory import DNC
+from macn_nav.model.state import DNCState, LSTMState, map_state, RecurrentState, zero_state
 from macn_nav.model.traced import traced_step
 from macn_nav.model.value_iteration import ValueIteration
 import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional
-
-RecurrentState = Union[LSTMState, DNCState]
-
-
-def map_state(function, state):
-    """Apply ``function`` to every tensor (or numpy array) of a (nested) NamedTuple state."""
-    if isinstance(state, (torch.Tensor, np.ndarray)):
-        return function(state)
-    return type(state)(*(map_state(function, field) for field in state))
 
 
 def reset_state(state, episode_start: torch.Tensor):
@@ -147,10 +139,7 @@ class MACNPolicy(nn.Module):
         """All-zero recurrent state for ``batch`` sequences (what an episode start resets to)."""
         if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
             raise ModelError(f'batch must be a positive integer, got {batch!r}')
-        if self.variant.memory:
-            return self.core.initial_state(batch)
-        zeros = torch.zeros(batch, self.config.controller_size)
-        return LSTMState(zeros, zeros.clone())
+        return zero_state(self.config, self.variant.memory, torch.zeros, batch)
 
     def perceive(self, scans: torch.Tensor):
         """

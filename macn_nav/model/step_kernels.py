@@ -21,7 +21,7 @@ or after the source changed, compiles it (~8 s); :func:`compile_kernels` does th
 (``make setup`` runs it).
 """
 
-from macn_nav.model.memory import NORM_FLOOR, READ_MODES, USAGE_FLOOR
+from macn_nav.model.state import NORM_FLOOR, READ_MODES, USAGE_FLOOR
 from numba import njit
 import numpy as np
 

@@ -18,7 +18,7 @@ import time
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
-from macn_nav.checkpoint import CheckpointError
+from macn_nav.checkpoint_file import CheckpointError
 from macn_nav.control import Controller, load_weights, WeightsError
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
                              WEIGHTS_TOPIC, WeightsUpdate)

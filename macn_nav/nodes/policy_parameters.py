@@ -14,7 +14,6 @@ from macn_nav.nodes.parameters import declare_bool, declare_float, declare_int, 
 from macn_nav.nodes.parameters import declare_scan_limits, declare_scan_spec
 from macn_nav.scan import ScanLimits, ScanSpec
 from rcl_interfaces.msg import ParameterDescriptor
-import torch
 
 MAX_ANGULAR_RATE = 10.0
 """Largest angular rate (rad/s) accepted in ``angular_rates``."""
@@ -76,9 +75,6 @@ def declare_policy_parameters(node, weights) -> PolicySettings:
         raise ValueError(f'scan.beams {spec.beams} differs from the {weights.spec.beams} '
                          'of the checkpoint')
     scan_limits = declare_scan_limits(node)
-    torch.set_num_threads(declare_int(node, 'torch_threads', 1, 1, 16,
-                                      'Threads torch may use (loading weights; decisions run '
-                                      'in numpy, macn_nav.model.numpy_step)'))
     greedy = declare_bool(node, 'greedy', False,
                           'Take the most likely action instead of sampling the policy')
     seed = declare_int(node, 'seed', 0, 0, 2 ** 31 - 1, 'Seed of action sampling')

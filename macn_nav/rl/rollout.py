@@ -11,7 +11,8 @@ the rollout start is kept so that an update recomputes exactly what the policy s
 
 from typing import NamedTuple, Optional
 
-from macn_nav.model.policy import detach_state, map_state, RecurrentState
+from macn_nav.model.policy import detach_state
+from macn_nav.model.state import map_state, RecurrentState
 from macn_nav.rl.config import RLError
 import numpy as np
 import torch
