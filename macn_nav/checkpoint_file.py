@@ -31,6 +31,7 @@ import json
 import os
 from pathlib import Path
 import struct
+import time
 from typing import Dict, NamedTuple, Tuple
 
 from macn_nav.actions import ActionSet, ActionSetError
@@ -79,6 +80,19 @@ class PolicyDescription(NamedTuple):
     meta: CheckpointMeta
 
 
+def let_other_threads_run():
+    """
+    Give the GIL to a thread that waits for it, if one does (``time.sleep(0)`` releases it).
+
+    CPython passes the GIL to a waiting thread when its holder blocks, or else only after the
+    switch interval (5 ms). Called between the stages of a load, so that the policy node's
+    control thread waits for one stage (under 1.5 ms) rather than the whole load: measured with
+    a 1 ms ticker beside a loader thread, 4.4 ms late without, 1.3 ms with (BENCHMARKS.md,
+    "Control loop over DDS").
+    """
+    time.sleep(0)
+
+
 def digest(metadata: dict, arrays: Dict[str, np.ndarray]) -> str:
     """Hash ``metadata`` (without its own ``sha256``) and ``arrays``: the file's ``sha256``."""
     hashed = hashlib.sha256(json.dumps(metadata, sort_keys=True).encode())
@@ -101,6 +115,7 @@ def _read(path) -> Tuple[dict, Dict[str, np.ndarray]]:
         data = Path(path).read_bytes()
     except OSError as error:
         raise CheckpointError(f'cannot read checkpoint {path}: {error}') from error
+    let_other_threads_run()
     try:
         if len(data) < 8:
             raise ValueError(f'{len(data)} bytes')
@@ -130,6 +145,7 @@ def read_verified(path, kind: str) -> Tuple[dict, Dict[str, np.ndarray]]:
     The metadata comes back without its ``sha256``.
     """
     metadata, arrays = _read(path)
+    let_other_threads_run()
     if metadata.get('format') != FORMAT:
         raise CheckpointError(f'{path}: not a {FORMAT} file')
     if metadata.get('format_version') != FORMAT_VERSION:
@@ -138,11 +154,13 @@ def read_verified(path, kind: str) -> Tuple[dict, Dict[str, np.ndarray]]:
     recorded = metadata.pop('sha256', None)
     if recorded != digest(metadata, arrays):
         raise CheckpointError(f'{path}: sha256 mismatch, the file is corrupted')
+    let_other_threads_run()
     if metadata.get('kind') != kind:
         raise CheckpointError(f'{path} holds a {metadata.get("kind")!r}, expected {kind!r}')
     for name, array in arrays.items():
         if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
             raise CheckpointError(f'{path}: tensor {name!r} has NaN or Inf values')
+    let_other_threads_run()
     return metadata, arrays
 
 

@@ -21,8 +21,8 @@ import threading
 from typing import NamedTuple, Optional, Tuple
 
 from macn_nav.actions import ActionSet
-from macn_nav.checkpoint_file import CheckpointError, describe_policy, read_verified
-from macn_nav.checkpoint_file import weights_version
+from macn_nav.checkpoint_file import (CheckpointError, describe_policy, let_other_threads_run,
+                                      read_verified, weights_version)
 from macn_nav.model.config import ModelError
 from macn_nav.model.numpy_step import NumpyStep
 from macn_nav.scan import ScanSpec
@@ -56,6 +56,7 @@ def load_weights(path) -> Weights:
     """Load and verify a checkpoint; raises ``CheckpointError`` with the reason when refused."""
     metadata, arrays = read_verified(path, 'policy')
     description = describe_policy(path, metadata)
+    let_other_threads_run()
     try:
         step = NumpyStep(arrays, description.config, description.variant,
                          description.action_count)
