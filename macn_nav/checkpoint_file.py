@@ -86,9 +86,9 @@ def let_other_threads_run():
 
     CPython passes the GIL to a waiting thread when its holder blocks, or else only after the
     switch interval (5 ms). Called between the stages of a load, so that the policy node's
-    control thread waits for one stage (under 1.5 ms) rather than the whole load: measured with
-    a 1 ms ticker beside a loader thread, 4.4 ms late without, 1.3 ms with (BENCHMARKS.md,
-    "Control loop over DDS").
+    control thread waits for one stage rather than the whole load: a 1 ms ticker beside a
+    loader thread was up to 4.4 ms late without, 1.3 ms with (``bench/load_stall.py``;
+    BENCHMARKS.md, "Control loop over DDS").
     """
     time.sleep(0)
 
