@@ -27,6 +27,7 @@ State is the policy's own :class:`LSTMState` / :class:`DNCState` with numpy arra
 ``(1, ...)`` shapes; :meth:`NumpyStep.initial_state` makes the zero state.
 """
 
+import math
 from typing import Dict, NamedTuple, Optional, Tuple
 
 from macn_nav.model.config import ModelError
@@ -76,6 +77,19 @@ def _neighbourhoods(padded: np.ndarray) -> np.ndarray:
                       (stride_c, stride_y, stride_x, stride_y, stride_x), writeable=False)
 
 
+MAX_STATE_BYTES = 64 << 20
+"""
+The largest recurrent state the step makes (64 MiB; the paper's 64-slot memory needs 20 KiB).
+
+The memory's link matrix grows with the square of ``memory_slots``, which sizes no parameter:
+a file naming 100,000 slots would otherwise have the step ask for 40 GB.
+"""
+
+
+def _elements(state) -> int:
+    return state if isinstance(state, int) else sum(_elements(part) for part in state)
+
+
 def parameter_shapes(config, variant, action_count: int) -> Dict[str, Tuple[int, ...]]:
     """
     Give the ``state_dict`` name and shape of every parameter the step reads.
@@ -84,8 +98,7 @@ def parameter_shapes(config, variant, action_count: int) -> Dict[str, Tuple[int,
     before any is used; ``test/test_model_numpy_step.py`` holds it equal to the torch model's.
     """
     channels, features = config.encoder_channels, config.feature_size
-    hidden, pool = config.controller_size, config.value_pool
-    local_values = (config.grid_rows // pool) * (config.grid_columns // pool)
+    hidden = config.controller_size
     shapes = {
         'encoder.convolutions.0.weight': (channels, 1, 3, 3),
         'encoder.convolutions.0.bias': (channels,),
@@ -98,7 +111,7 @@ def parameter_shapes(config, variant, action_count: int) -> Dict[str, Tuple[int,
         'encoder.transition.weight': (config.vi_actions * 9, features),
         'encoder.transition.bias': (config.vi_actions * 9,),
     }
-    inputs, outputs = features + local_values, hidden
+    inputs, outputs = features + config.local_value_size, hidden
     prefix = 'core.'
     if variant.memory:
         reads = config.read_heads * config.word_size
@@ -123,16 +136,23 @@ class NumpyStep:
     """
     One policy's batch-1 step in numpy; not thread-safe (it owns scratch buffers).
 
-    :param parameters: the policy's ``state_dict`` names -> float32 arrays (a checkpoint's
-        tensors, :func:`macn_nav.checkpoint_file.read_policy`); the step keeps views of them.
-        Names it does not use (the auxiliary heads) are ignored.
+    :param parameters: the policy's ``state_dict`` names -> float32 arrays (a checkpoint's,
+        :func:`macn_nav.checkpoint_file.read_verified`); the step keeps views of them. Names it
+        does not use (the auxiliary heads) are ignored.
     :param config: the policy's :class:`macn_nav.model.ModelConfig`.
     :param variant: its :class:`macn_nav.model.Variant`.
-    :raises ModelError: a parameter the step needs is missing, not float32, or does not fit
-        ``config`` (the first step, taken here, multiplies every one).
+    :param action_count: its number of actions.
+    :raises ModelError: a parameter the step needs is missing, not float32 or not of the shape
+        :func:`parameter_shapes` gives; or a recurrent state above :data:`MAX_STATE_BYTES`.
     """
 
     def __init__(self, parameters, config, variant, action_count):
+        state_bytes = 4 * _elements(zero_state(config, variant.memory,
+                                               lambda *shape: math.prod(shape)))
+        if state_bytes > MAX_STATE_BYTES:
+            raise ModelError(f'a recurrent state of {state_bytes} bytes (memory_slots '
+                             f'{config.memory_slots}) is more than the step allows, '
+                             f'{MAX_STATE_BYTES}')
         for name, shape in parameter_shapes(config, variant, action_count).items():
             array = parameters.get(name)
             if array is None:
