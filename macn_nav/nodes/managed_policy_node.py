@@ -142,7 +142,7 @@ class ManagedPolicyNode(LifecycleNode):
         publish_status(self, self.diagnostics, status)
 
 
-main = main_for(ManagedPolicyNode, section='policy_node')
+main = main_for(ManagedPolicyNode, section='policy_node', events=True)
 
 
 if __name__ == '__main__':

@@ -66,7 +66,7 @@ class PolicyNode(Node):
         self.loop.halt()
 
 
-main = main_for(PolicyNode)
+main = main_for(PolicyNode, events=True)
 
 
 if __name__ == '__main__':

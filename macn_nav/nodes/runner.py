@@ -12,6 +12,11 @@ objects) is frozen out of the garbage collector (``gc.freeze``): a full collecti
 walks all of them, 45-50 ms holding the GIL on an idle core here and longer beside a learner,
 and the control timer waits that long (BENCHMARKS.md, "Control loop over DDS").
 
+The policy nodes spin on rclpy's ``EventsExecutor`` (``rclpy.experimental``: C++ event queues
+instead of a wait set rebuilt in Python at every wake-up), which takes ~1 ms off each scan's
+path through the node (scan -> decision p99 4.2-4.3 ms against 5.9 on one core; BENCHMARKS.md,
+"Control loop over DDS"); the other nodes keep the standard ``SingleThreadedExecutor``.
+
 ``-h`` / ``--help`` anywhere on the command line (``--ros-args --help`` too) prints what the node
 does and its parameters from its params file, and exits before rclpy is initialised: no node,
 no DDS participant, no file.
@@ -26,6 +31,7 @@ import sys
 from macn_nav.params_files import params_dirs
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 import yaml
@@ -83,9 +89,13 @@ def flagging_signals():
         yield stop
 
 
-def spin_until_stopped(node, stop: StopSignal, period: float = 0.1) -> None:
-    """Spin ``node`` until ``stop`` is set (looked at every ``period`` s) or its context ends."""
-    executor = SingleThreadedExecutor(context=node.context)
+def spin_until_stopped(node, stop: StopSignal, period: float = 0.1, events=False) -> None:
+    """
+    Spin ``node`` until ``stop`` is set (looked at every ``period`` s) or its context ends.
+
+    ``events``: on the ``EventsExecutor`` instead of the ``SingleThreadedExecutor``.
+    """
+    executor = (EventsExecutor if events else SingleThreadedExecutor)(context=node.context)
     executor.add_node(node)
     try:
         while stop.name is None and rclpy.ok(context=node.context):
@@ -149,14 +159,14 @@ def node_help(node_factory, name: str, section: str = None) -> str:
     return '\n'.join(lines)
 
 
-def spin_node(node_factory, args=None, name=None, section=None) -> int:
+def spin_node(node_factory, args=None, name=None, section=None, events=False) -> int:
     """
     Construct the node, spin it until a signal, shut it down; returns the exit code.
 
     ``args``: the command line (default ``sys.argv``); with ``-h`` or ``--help`` in it, print
     :func:`node_help` for ``name`` (its params under ``section``) and return 0. ROS arguments
     that rcl refuses, or a node that cannot start (a bad parameter, a broken checkpoint), print
-    one line saying why and return 2.
+    one line saying why and return 2. ``events``: spin on the ``EventsExecutor``.
     """
     argv = sys.argv if args is None else args
     name = name or getattr(node_factory, '__name__', 'node')
@@ -176,7 +186,7 @@ def spin_node(node_factory, args=None, name=None, section=None) -> int:
             gc.freeze()
             node.get_logger().info(f'{gc.get_freeze_count()} start-up objects frozen out of the '
                                    'garbage collector')
-            spin_until_stopped(node, stop)
+            spin_until_stopped(node, stop, events=events)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as error:  # noqa: B902 - any start-up failure is reported, not traced
@@ -196,20 +206,21 @@ def spin_node(node_factory, args=None, name=None, section=None) -> int:
     return code
 
 
-def main_for(node_factory, name=None, section=None):
+def main_for(node_factory, name=None, section=None, events=False):
     """
     Make a console-script ``main(args=None)`` for ``node_factory``.
 
     ``name``: the executable's (and node's) name, which its params file configures; default
     the last part of the factory's module name (``macn_nav.nodes.policy_node`` ->
     ``policy_node``), also when that module runs as ``python -m``. ``section``: the params
-    file's key of the node when its node name is not ``name``.
+    file's key of the node when its node name is not ``name``. ``events``: spin on the
+    ``EventsExecutor`` (the policy nodes).
     """
     module = sys.modules.get(getattr(node_factory, '__module__', ''))
     spec = getattr(module, '__spec__', None)
     name = name or getattr(spec, 'name', getattr(module, '__name__', 'node')).rsplit('.', 1)[-1]
 
     def main(args=None):
-        sys.exit(spin_node(node_factory, args, name, section))
+        sys.exit(spin_node(node_factory, args, name, section, events))
     main.__doc__ = f'Run {getattr(node_factory, "__name__", "the node")} until interrupted.'
     return main
