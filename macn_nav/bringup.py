@@ -14,7 +14,6 @@ managed node through configure and activate, and :func:`stop` ends them (SIGINT,
 
 from dataclasses import dataclass
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -25,7 +24,7 @@ from macn_nav.bags import DEFAULT_TOPICS, RECORDER_NODE
 from macn_nav.events import DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent, PayloadError
 from macn_nav.goal import region_to_dict
 from macn_nav.params_files import read_yaml
-from macn_nav.placement import parse_cpus, pinned, real_time, real_time_refusal
+from macn_nav.placement import pinned, pinning_refusal, real_time, real_time_refusal
 from macn_nav.tasks import world_options
 
 ROBOT_SECTION = 'macn_robot'
@@ -218,20 +217,13 @@ def load_robot_config(path) -> RobotConfig:
     for node in ROBOT_NODES:
         if node in data and not isinstance((data[node] or {}).get('ros__parameters'), dict):
             raise RobotConfigError(f'{path}: {node} has no ros__parameters: mapping')
-    for key in ('control_cpus', 'learner_cpus'):
-        if settings.get(key):
-            try:
-                parse_cpus(settings[key])
-            except ValueError as error:
-                raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key}: {error}') from None
-            if shutil.which('taskset') is None:
-                raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key} needs taskset '
-                                       '(util-linux), which is not on the PATH')
-    priority = settings.get('control_priority', 0)
-    if priority:
-        refusal = real_time_refusal(priority)
+    refusals = {key: pinning_refusal(settings[key])
+                for key in ('control_cpus', 'learner_cpus') if settings.get(key)}
+    if settings.get('control_priority'):
+        refusals['control_priority'] = real_time_refusal(settings['control_priority'])
+    for key, refusal in refusals.items():
         if refusal:
-            raise RobotConfigError(f'{path}: {ROBOT_SECTION}.control_priority: {refusal}')
+            raise RobotConfigError(f'{path}: {ROBOT_SECTION}.{key}: {refusal}')
     values = {key: value for key, value in settings.items() if key != 'remap'}
     return RobotConfig(path=os.path.abspath(path), remap=tuple(remap.items()), **values)
 

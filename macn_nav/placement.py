@@ -44,6 +44,17 @@ def pinned(cpus: str, argv: list) -> list:
     return ['taskset', '-c', cpus] + argv if cpus else argv
 
 
+def pinning_refusal(cpus: str) -> str:
+    """Why ``argv`` could not be :func:`pinned` to ``cpus``; '' when it can."""
+    try:
+        parse_cpus(cpus)
+    except ValueError as error:
+        return str(error)
+    if shutil.which('taskset') is None:
+        return 'needs taskset (util-linux), which is not on the PATH'
+    return ''
+
+
 def real_time(priority: int, argv: list) -> list:
     """``argv`` run in ``SCHED_FIFO`` at ``priority`` (``chrt``, which execs it); 0: as is."""
     return ['chrt', '--fifo', str(priority)] + argv if priority else argv
