@@ -69,9 +69,10 @@ class Robot:
         Wait until every writer and reader of the stack matched, as each side reports it.
 
         This test's publishers count their matched readers, the policy reports its own on
-        ``/diagnostics`` and ``learner`` logs the policy's decisions writer matching its reader:
-        a volatile decision sent before that is lost to the learner. A ``recorder`` reads the
-        scans, the decisions and the episode events as well.
+        ``/diagnostics`` and ``learner`` logs its scan and decision readers matching their
+        writers: a volatile scan or decision sent before that is lost to the learner, whatever
+        the writer counts. A ``recorder`` reads the scans, the decisions and the episode events
+        as well (it subscribes to a topic only once it knows the topic's writers).
         """
         readers = 3 if recorder else 2
         assert self.ros.spin_until(
@@ -79,7 +80,8 @@ class Robot:
                      and self.events.get_subscription_count() >= readers
                      and self.matched('decision_subscribers', readers)
                      and self.matched('weights_publishers', 1)
-                     and learner.search(r'decisions from 1 publisher')), timeout=timeout), \
+                     and learner.search(r'decisions from 1 publisher')
+                     and learner.search(r'scans from 1 publisher')), timeout=timeout), \
             f'policy and learner never matched: {self.policy_health}'
 
     def scan(self):

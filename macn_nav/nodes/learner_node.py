@@ -84,10 +84,10 @@ class LearnerNode(Node):
         self.weights = self.create_publisher(String, WEIGHTS_TOPIC, latched_qos(depth=1))
         scan_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                               reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(LaserScan, 'scan', self.on_scan, scan_qos)
+        self.create_subscription(LaserScan, 'scan', self.on_scan, scan_qos,
+                                 event_callbacks=self.matches_logged('scans'))
         self.create_subscription(String, DECISION_TOPIC, self.on_decision, DECISION_DEPTH,
-                                 event_callbacks=SubscriptionEventCallbacks(
-                                     matched=self.on_decisions_matched))
+                                 event_callbacks=self.matches_logged('decisions'))
         self.create_subscription(String, EPISODE_TOPIC, self.on_episode, latched_qos())
         self.create_timer(0.1, self.close_ended_episode)
         self.end_seen = None
@@ -116,9 +116,13 @@ class LearnerNode(Node):
         self.assembler.add_scan((int(scan.header.stamp.sec), int(scan.header.stamp.nanosec)),
                                 model_input)
 
-    def on_decisions_matched(self, status):
-        # A decision sent before its writer and this reader matched is lost (they are volatile).
-        self.get_logger().info(f'decisions from {status.current_count} publisher(s)')
+    def matches_logged(self, what: str) -> SubscriptionEventCallbacks:
+        """Log this reader's own count of matched writers whenever it changes."""
+        # A scan or decision sent before its writer and this reader matched is lost (both are
+        # volatile), and a writer's own count says nothing of this side of the match.
+        def log(status):
+            self.get_logger().info(f'{what} from {status.current_count} publisher(s)')
+        return SubscriptionEventCallbacks(matched=log)
 
     def on_decision(self, message):
         decision = parse_payload(self, Decision, message, 'decision', throttle_duration_sec=2.0)
