@@ -28,7 +28,13 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    the scheduler gives it a core only when nothing else wants one; ``--learner-without-scans``
    remaps its ``scan`` to an unused topic, so the probe's scans reach the policy node alone;
    ``--learner-listening`` starts it with nothing queued (DDS traffic, no update).
-9. ``--policy-fifo PRIO`` runs the policy node in Linux's real-time ``SCHED_FIFO`` class at
+9. ``--episode-seconds S`` drives in episodes, as a robot that learns does: the probe publishes
+   an episode start, ``S`` s of scans, a goal, then ``--episode-gap`` s of scans with the robot
+   stopped, and again (``episodes_*`` counts them). A weights update for the next episode is
+   loaded while the robot stands still, so without episodes it never loads. Latency counts the
+   scans of episodes only (not their first 0.1 s: a scan may overtake the start); jitter spans
+   every period, the stopped ones too. Without it (0, the default) the robot drives throughout.
+10. ``--policy-fifo PRIO`` runs the policy node in Linux's real-time ``SCHED_FIFO`` class at
    priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it): woken by a scan or its
    timer, it runs at once instead of waiting for the slice of whatever shares its core
    (``policy_sched_*`` records the class each mode ran in).
@@ -59,6 +65,48 @@ SCHEDULERS = {os.SCHED_OTHER: 'other', os.SCHED_FIFO: 'fifo', os.SCHED_RR: 'rr',
 
 PROBE_STALL = 0.02
 """A pause of the probe's own loop longer than this (s) marks the periods it spans."""
+
+EPISODE_SETTLE = 0.1
+"""Scans this soon (s) after an episode start are not timed: one may overtake the start."""
+
+
+class EpisodeCycle:
+    """Episode events on the probe's clock: ``seconds`` of driving, then ``gap`` s stopped."""
+
+    def __init__(self, probe, seconds, gap):
+        from macn_nav.events import EPISODE_TOPIC
+        from macn_nav.nodes.qos import latched_qos
+        from std_msgs.msg import String
+        self.message = String
+        self.publisher = probe.node.create_publisher(String, EPISODE_TOPIC, latched_qos())
+        self.seconds, self.gap = seconds, gap
+        self.episodes = 0
+        self.running = False
+        self.since = -float('inf')  # when the episode or the gap began (perf_counter)
+
+    def publish(self, kind):
+        from macn_nav.events import EpisodeEvent
+        stamp = divmod(time.time_ns(), 10 ** 9)
+        event = EpisodeEvent(event=kind, episode=self.episodes, steps=0, stamp=stamp, pose=None)
+        self.publisher.publish(self.message(data=event.to_json()))
+
+    def timed(self) -> bool:
+        """Advance the cycle; whether a scan published now is one to time."""
+        if self.seconds <= 0:
+            return True
+        now = time.perf_counter()
+        if self.running and now - self.since >= self.seconds:
+            self.publish('goal')
+            self.running, self.since = False, now
+        elif not self.running and now - self.since >= self.gap:
+            self.episodes += 1
+            self.publish('start')
+            self.running, self.since = True, now
+        return self.driving(now)
+
+    def driving(self, now) -> bool:
+        """Whether an episode runs at ``now`` and began at least :data:`EPISODE_SETTLE` ago."""
+        return self.seconds <= 0 or (self.running and now - self.since >= EPISODE_SETTLE)
 
 
 def scan_message(spec, stamp_ns, rng):
@@ -112,7 +160,7 @@ def stage_medians(stages):
             for stage, samples in stages.items()}
 
 
-def measure_latency(probe, spec, count, rate, rng, first_ns=10 ** 18):
+def measure_latency(probe, spec, count, rate, rng, episodes, first_ns=10 ** 18):
     from macn_nav.events import Decision, DECISION_TOPIC
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import LaserScan
@@ -128,13 +176,16 @@ def measure_latency(probe, spec, count, rate, rng, first_ns=10 ** 18):
     publisher = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
     probe.spin_until(lambda: publisher.get_subscription_count() > 0, timeout=20.0)
     sent = {}
-    for index in range(count + 20):
+    index = 0
+    while len(sent) < count:
         stamp_ns = first_ns + index * 10 ** 6
         scan = scan_message(spec, stamp_ns, rng)
+        timed = episodes.timed()
         sent_at = time.perf_counter()
         publisher.publish(scan)
-        if index >= 20:  # the first scans warm up discovery and torch
+        if index >= 20 and timed:  # the first scans warm up discovery and the step
             sent[divmod(stamp_ns, 10 ** 9)] = sent_at
+        index += 1
         probe.spin_for(1.0 / rate)
     probe.spin_for(1.5)  # the last second's diagnostics too
     latencies = [arrivals[stamp] - sent_at for stamp, sent_at in sent.items()
@@ -142,7 +193,7 @@ def measure_latency(probe, spec, count, rate, rng, first_ns=10 ** 18):
     return np.array(latencies) * 1e3, len(sent) - len(latencies), stage_medians(stages)
 
 
-def measure_jitter(probe, spec, periods, rng):
+def measure_jitter(probe, spec, periods, rng, episodes):
     from geometry_msgs.msg import Twist
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import LaserScan
@@ -158,8 +209,10 @@ def measure_jitter(probe, spec, periods, rng):
     deadline = time.perf_counter() + 1.0 + periods * 0.1
     next_scan = last_scan = looped = time.perf_counter()
     stalls = []  # (start, end) of the probe's own pauses: it timestamps arrivals late there
-    while time.perf_counter() < deadline:
+    # Scans stop within an episode, so that it is the watchdog that stops the robot.
+    while time.perf_counter() < deadline or not episodes.driving(time.perf_counter()):
         if time.perf_counter() >= next_scan:
+            episodes.timed()
             publisher.publish(scan_message(spec, time.time_ns(), rng))
             last_scan = time.perf_counter()
             next_scan += 0.1
@@ -230,12 +283,14 @@ def measure(probe, spec, args, rng, mode, phase, results):
     """Measure ``mode`` (latency or jitter) into ``results`` under keys ending in ``phase``."""
     during = ' while learning' if phase else ''
     gc.freeze()  # the probe's own full collections would pause it, as the nodes' (runner.py)
+    episodes = EpisodeCycle(probe, args.episode_seconds, args.episode_gap)
     if mode == 'scan':
         # Later stamps while learning: the policy decides on each scan once.
         latency, lost, stages = measure_latency(probe, spec, args.scans, args.scan_rate, rng,
-                                                2 * 10 ** 18 if phase else 10 ** 18)
+                                                episodes, 2 * 10 ** 18 if phase else 10 ** 18)
         results[f'latency_ms{phase}'] = percentiles(latency)
         results[f'scans{phase}'], results[f'lost{phase}'] = len(latency), lost
+        results[f'episodes_scan{phase}'] = episodes.episodes
         # What the node's callback spends of the median latency; the rest is DDS both ways,
         # (de)serialisation and the executor's dispatch.
         outside = results[f'latency_ms{phase}']['p50'] - sum(
@@ -246,7 +301,7 @@ def measure(probe, spec, args, rng, mode, phase, results):
               f'p50 by stage {results[f"stages_ms_p50{phase}"]} ms')
     else:
         jitter, probe_stalled, stalls, stages, watchdog = measure_jitter(
-            probe, spec, args.periods, rng)
+            probe, spec, args.periods, rng, episodes)
         results[f'period_jitter_ms{phase}'] = percentiles(jitter)
         results[f'probe_stalls{phase}'] = {
             'count': len(stalls), 'max_ms': round(max(
@@ -255,6 +310,7 @@ def measure(probe, spec, args, rng, mode, phase, results):
         if probe_stalled.any():
             results[f'period_jitter_ms_probe_awake{phase}'] = percentiles(jitter[~probe_stalled])
         results[f'watchdog_stop_s{phase}'] = round(watchdog, 3)
+        results[f'episodes_timer{phase}'] = episodes.episodes
         inference = stages['inference']
         share = inference / 100.0 if inference is not None else float('nan')
         results[f'inference_ms_p50{phase}'] = inference
@@ -286,7 +342,11 @@ def run_modes(domain, args, spec, rng, work, results):
                                              args.learner_idle, not args.learner_without_scans)
                     results['learner_cpus'] = sorted(
                         os.sched_getaffinity(learner.process.pid))
+                loaded = policy.log().count(') accepted')
                 measure(probe, spec, args, rng, mode, phase, results)
+                # Weights updates loaded (and verified) in this phase.
+                loaded = policy.log().count(') accepted') - loaded
+                results[f'weights_loaded_{mode}{phase}'] = loaded
                 if learner is not None and not args.learner_listening:
                     done = learned_seconds(work / mode)
                     results[f'learner_busy_{mode}'] = bool(done.size < args.learner_episodes)
@@ -307,6 +367,11 @@ def main():
     parser.add_argument('--learner-episodes', type=int, default=0,
                         help='measure again while learner_node learns this many episodes')
     parser.add_argument('--learner-steps', type=int, default=250, help='steps per episode')
+    parser.add_argument('--episode-seconds', type=float, default=0.0,
+                        help='drive in episodes this long, each followed by --episode-gap s '
+                        'stopped (0: no episode events)')
+    parser.add_argument('--episode-gap', type=float, default=0.5,
+                        help='seconds stopped between episodes')
     cores = sorted(os.sched_getaffinity(0))
     parser.add_argument('--starve-core', type=int, choices=cores,
                         help='pin the policy node to this core beside a CPU hog on it')
@@ -340,6 +405,7 @@ def main():
     lease = DomainLease()
     os.environ['ROS_DOMAIN_ID'] = str(lease.domain_id)
     results = {'benchmark': 'control_latency', 'seed': args.seed,
+               'episode_seconds': args.episode_seconds, 'episode_gap': args.episode_gap,
                'probe_cpus': sorted(os.sched_getaffinity(0)),
                'learner_listening': args.learner_listening}
     work = Path(tempfile.mkdtemp(prefix='control_latency_'))

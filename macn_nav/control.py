@@ -3,9 +3,10 @@ The policy at batch 1 on a robot: recurrent state, episode starts, weight hot-sw
 
 :class:`Controller` is what ``policy_node`` calls every control period with the newest scan's
 model input. It owns the recurrent state of the current episode, resets it at an episode start
-(paper §III.B: the memory holds one episode), and swaps in new weights either at the next episode
-start (the default: an episode is never driven by two policies) or at once (after the decision in
-progress, with a fresh memory). Weights whose action count or scan spec differ from the running
+(paper §III.B: the memory holds one episode), and swaps in new weights either for the next
+episode (the default: an episode is never driven by two policies; weights offered after an
+episode start but before its first decision drive that episode) or at once (after the decision
+in progress, with a fresh memory). Weights whose action count or scan spec differ from the running
 ones are refused, since the node's parameters were validated against those.
 
 Decisions run through :class:`macn_nav.model.numpy_step.NumpyStep` over the policy's parameters,
@@ -103,6 +104,7 @@ class Controller:
         self.state = weights.step.initial_state()
         self.pending: Optional[Weights] = None
         self.reset_next = True
+        self.undecided_episode = True  # no decision yet since the episode began
         self._lock = threading.Lock()
 
     def check_compatible(self, weights: Weights):
@@ -116,11 +118,16 @@ class Controller:
                                f'weights {running.spec}')
 
     def offer(self, weights: Weights, now: bool = False):
-        """Queue ``weights`` for the next episode start, or swap at once with ``now``."""
+        """
+        Queue ``weights`` for the next episode start, or swap at once with ``now``.
+
+        Before the first decision of an episode the swap is at once either way: no decision of
+        the episode has been made by the old weights.
+        """
         self.check_compatible(weights)
         with self._lock:
             self.pending = weights
-            if now:
+            if now or self.undecided_episode:
                 self._swap_pending()
 
     def _swap_pending(self):
@@ -134,7 +141,7 @@ class Controller:
         """Reset the memory at the next decision; swap in queued weights first."""
         with self._lock:
             self._swap_pending()
-            self.reset_next = True
+            self.reset_next = self.undecided_episode = True
 
     def decide(self, model_input: np.ndarray) -> Optional[Step]:
         """
@@ -147,7 +154,7 @@ class Controller:
             weights, episode_start = self.weights, self.reset_next
             result = weights.step.decide(model_input, self.state, episode_start=episode_start,
                                          greedy=self.greedy, generator=self.generator)
-            self.reset_next = False
+            self.reset_next = self.undecided_episode = False
             if not (np.all(np.isfinite(result.probabilities)) and math.isfinite(result.value)):
                 self.state = weights.step.initial_state()
                 self.reset_next = True

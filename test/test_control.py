@@ -41,6 +41,17 @@ def test_offered_weights_drive_from_the_next_episode_start_only():
     assert step.version == 'b' and step.episode_start
 
 
+def test_weights_offered_before_an_episodes_first_decision_drive_that_episode():
+    controller = Controller(weights('a'))
+    controller.decide(SCAN)
+    controller.begin_episode()
+    controller.offer(weights('b', seed=1))
+    step = controller.decide(SCAN)
+    assert step.version == 'b' and step.episode_start
+    controller.offer(weights('c', seed=2))
+    assert controller.decide(SCAN).version == 'b'
+
+
 def test_offer_now_swaps_at_once_with_a_fresh_memory():
     controller = Controller(weights('a'))
     controller.decide(SCAN)

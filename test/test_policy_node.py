@@ -7,7 +7,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
-from macn_nav.events import Decision, DECISION_TOPIC, WEIGHTS_TOPIC, WeightsUpdate
+from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
+                             WEIGHTS_TOPIC, WeightsUpdate)
 from macn_nav.nodes.policy_loop import STAGES
 from macn_nav.nodes.qos import latched_qos
 from macn_nav.scan import ScanSpec
@@ -272,6 +273,33 @@ def test_good_checkpoint_is_swapped_in(policy, ros_node, tmp_path):
     probe.stream(1.0)
     assert probe.decisions[-1].weights_version == 'test-v2'
     assert probe.decisions[-1].scan_stamp != probe.decisions[0].scan_stamp
+
+
+def test_an_update_for_the_next_episode_loads_only_once_the_robot_stands_still(
+        launch, checkpoint, ros_node, tmp_path):
+    # A long watchdog: a pause of this test's own scans must not stop the robot.
+    policy = launch(policy_argv(checkpoint, 'watchdog_timeout:=5.0'), name='policy_node',
+                    ready_line='policy ready')
+    good = write_checkpoint(tmp_path / 'next.safetensors', version='test-v2', seed=1)
+    events = ros_node.node.create_publisher(String, EPISODE_TOPIC, latched_qos())
+    probe = Probe(ros_node)
+    events.publish(String(data=EpisodeEvent('start', 1, 0, (0, 0), None).to_json()))
+    policy.wait_for_line('episode 1 started', timeout=20.0)
+    probe.wait_driving()
+    publish_update(ros_node, good, 'test-v2', when='episode_start')
+    assert probe.stream_until(lambda: policy.search(r'weights test-v2 .* received'), 20.0)
+    # A load takes milliseconds; through a second of driving this one must wait.
+    probe.stream(1.0)
+    assert not policy.search(r'weights test-v2 .* accepted'), policy.log()
+    events.publish(String(data=EpisodeEvent('goal', 1, 0, (0, 0), None).to_json()))
+    policy.wait_for_line(r'weights test-v2 \(update\) accepted', timeout=20.0)
+    events.publish(String(data=EpisodeEvent('start', 2, 0, (0, 0), None).to_json()))
+    policy.wait_for_line('episode 2 started', timeout=20.0)
+    first = len(probe.decisions)
+    assert probe.stream_until(lambda: len(probe.decisions) > first, 20.0)
+    assert probe.decisions[first].weights_version == 'test-v2'
+    assert probe.decisions[first].episode_start
+    assert {d.weights_version for d in probe.decisions[:first]} == {'test-v1'}
 
 
 def stop_for_blind_scans(probe, ranges, geometry=None, reason='too many invalid readings'):

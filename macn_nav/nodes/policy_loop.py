@@ -7,6 +7,11 @@ decision publishers, the scan, episode and weights subscriptions, the weights lo
 between :meth:`PolicyLoop.start` and :meth:`PolicyLoop.halt`, the control timer.
 :meth:`PolicyLoop.close` releases all of it. The decisions themselves are
 :class:`macn_nav.control.Controller`'s.
+
+The loader loads a rollback (``when: now``) at once, and an update for the next episode only
+while the loop holds the robot stopped (an episode ended, the watchdog, halted): the load's CPU
+then never competes with a period that drives, and the update still drives the next episode
+(one offered before the episode's first decision drives it, :meth:`Controller.offer`).
 """
 
 import math
@@ -111,6 +116,17 @@ class PolicyLoop:
             self.node.destroy_timer(self.timer)
             self.timer = None
         self.stop_robot()
+        self.standstill_changed()
+
+    @property
+    def standing_still(self) -> bool:
+        """Whether the loop holds the robot stopped: between episodes, on the watchdog, halted."""
+        return self.stopped_reason is not None or self.watchdog_tripped or not self.active
+
+    def standstill_changed(self):
+        """Wake the loader: an update it holds back until the robot stands still may load."""
+        with self.update_ready:
+            self.update_ready.notify()
 
     def stop_robot(self):
         """Publish a zero command and wait up to 0.5 s for reliable subscribers to take it."""
@@ -206,6 +222,7 @@ class PolicyLoop:
         if event.ends_episode:
             self.stopped_reason = f'episode ended ({event.event})'
             self.node.get_logger().info(f'episode {event.episode} {event.event}: stopping')
+            self.standstill_changed()
         else:
             self.controller.begin_episode()
             self.stopped_reason = None
@@ -221,6 +238,16 @@ class PolicyLoop:
         with self.update_ready:
             self.newest_update = update
             self.update_ready.notify()
+        if update.when != 'now' and not self.standing_still:
+            self.node.get_logger().info(f'weights {update.version} ({update.reason}) received: '
+                                        'loads once the robot stands still')
+
+    def _update_due(self) -> bool:
+        # A swap at once (a rollback) loads at once. One for the next episode waits until the
+        # robot stands still, where it is swapped in anyway, so that its load (digest, parse,
+        # step: ~4 ms of CPU) takes nothing from the periods that drive the robot.
+        update = self.newest_update
+        return update is not None and (update.when == 'now' or self.standing_still)
 
     def _load_updates(self):
         # One loader, newest update wins: two updates in quick succession (an update, then a
@@ -228,8 +255,7 @@ class PolicyLoop:
         leave_real_time()
         while True:
             with self.update_ready:
-                self.update_ready.wait_for(lambda: self.newest_update is not None or
-                                           self.closed)
+                self.update_ready.wait_for(lambda: self.closed or self._update_due())
                 if self.closed:
                     return
                 update, self.newest_update = self.newest_update, None
@@ -259,7 +285,8 @@ class PolicyLoop:
                 refused = f' (the last was refused: {self.refusal})' if self.refusal else ''
                 self.node.get_logger().warn(
                     f'no valid scan for {self.watchdog_timeout} s: stopping{refused}')
-            self.watchdog_tripped = True
+                self.watchdog_tripped = True
+                self.standstill_changed()
             self.publish_command(Twist(), None)
             return
         if self.watchdog_tripped:
