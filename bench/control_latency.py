@@ -24,7 +24,9 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    learner updates on the other core; ``policy_cpus_*`` and ``learner_cpus`` record where each ran.
    ``--probe-core N`` pins this process, which stands for the robot's lidar and motor drivers
    (``probe_cpus``): on a robot those share the control path's core, not the learner's.
-8. ``--learner-idle`` runs ``learner_node`` in Linux's ``SCHED_IDLE`` class (``chrt --idle 0``):
+8. ``--neighbour-hog`` measures the second phase beside a ``yes`` pinned to ``--learner-core``
+   instead of a learner (keys ``*_hog``): what any busy core beside the control path costs it.
+   ``--learner-idle`` runs ``learner_node`` in Linux's ``SCHED_IDLE`` class (``chrt --idle 0``):
    the scheduler gives it a core only when nothing else wants one; ``--learner-without-scans``
    remaps its ``scan`` to an unused topic, so the probe's scans reach the policy node alone;
    ``--learner-listening`` starts it with nothing queued (DDS traffic, no update).
@@ -35,9 +37,9 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    scans of episodes only (not their first 0.1 s: a scan may overtake the start); jitter spans
    every period, the stopped ones too. Without it (0, the default) the robot drives throughout.
 10. ``--policy-fifo PRIO`` runs the policy node in Linux's real-time ``SCHED_FIFO`` class at
-   priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it): woken by a scan or its
-   timer, it runs at once instead of waiting for the slice of whatever shares its core
-   (``policy_sched_*`` records the class each mode ran in).
+    priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it): woken by a scan or its
+    timer, it runs at once instead of waiting for the slice of whatever shares its core
+    (``policy_sched_*`` records the class each mode ran in).
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.
@@ -281,7 +283,7 @@ def percentiles(values):
 
 def measure(probe, spec, args, rng, mode, phase, results):
     """Measure ``mode`` (latency or jitter) into ``results`` under keys ending in ``phase``."""
-    during = ' while learning' if phase else ''
+    during = {'': '', '_learning': ' while learning', '_hog': ' beside a CPU hog'}[phase]
     gc.freeze()  # the probe's own full collections would pause it, as the nodes' (runner.py)
     episodes = EpisodeCycle(probe, args.episode_seconds, args.episode_gap)
     if mode == 'scan':
@@ -324,17 +326,21 @@ def measure(probe, spec, args, rng, mode, phase, results):
 
 def run_modes(domain, args, spec, rng, work, results):
     """Latency (``scan`` mode), then jitter and the watchdog (``timer`` mode), each phase."""
-    phases = ('', '_learning') if args.learner_episodes else ('',)
+    phases = (('', '_learning') if args.learner_episodes else
+              ('', '_hog') if args.neighbour_hog else ('',))
     for mode in ('scan', 'timer'):
         policy = start_policy(domain, args.checkpoint, mode, args.policy_core, args.policy_fifo)
         results[f'policy_cpus_{mode}'] = sorted(os.sched_getaffinity(policy.process.pid))
         policy_class = os.sched_getscheduler(policy.process.pid)
         results[f'policy_sched_{mode}'] = SCHEDULERS.get(policy_class, policy_class)
         probe = RosNode(domain, name=f'latency_probe_{mode}')
-        learner = None
+        learner = hog = None
         try:
             for phase in phases:
-                if phase:
+                if phase == '_hog':
+                    hog = subprocess.Popen(on_core(args.learner_core, ['yes']),
+                                           stdout=subprocess.DEVNULL)
+                elif phase:
                     learner = start_learning(domain, args.checkpoint,
                                              0 if args.learner_listening else
                                              args.learner_episodes, args.learner_steps,
@@ -353,6 +359,9 @@ def run_modes(domain, args, spec, rng, work, results):
         finally:
             if learner is not None:
                 learner.stop()
+            if hog is not None:
+                hog.kill()
+                hog.wait()
             probe.close()
             policy.stop()
 
@@ -389,6 +398,9 @@ def main():
     parser.add_argument('--learner-listening', action='store_true',
                         help='start learner_node with nothing queued: it subscribes and '
                         'receives everything, and never updates')
+    parser.add_argument('--neighbour-hog', action='store_true',
+                        help='measure again beside a yes pinned to --learner-core instead of '
+                        'a learner (keys *_hog): what any busy neighbour core costs')
     parser.add_argument('--learner-without-scans', action='store_true',
                         help="remap learner_node's scan to an unused topic (it learns from its "
                         'queued episodes all the same)')
@@ -397,6 +409,8 @@ def main():
         if args.policy_core not in (None, args.starve_core):
             parser.error('--starve-core pins the policy node: --policy-core must be the same')
         args.policy_core = args.starve_core
+    if args.neighbour_hog and (args.learner_episodes or args.learner_core is None):
+        parser.error('--neighbour-hog needs --learner-core and no --learner-episodes')
     if args.probe_core is not None:  # before the ROS threads exist, so that they inherit it
         os.sched_setaffinity(0, {args.probe_core})
     from macn_nav.scan import ScanSpec

@@ -105,6 +105,7 @@ class Controller:
         self.pending: Optional[Weights] = None
         self.reset_next = True
         self.undecided_episode = True  # no decision yet since the episode began
+        self._prepared = None  # (model input, greedy, weights, episode start, step result)
         self._lock = threading.Lock()
 
     def check_compatible(self, weights: Weights):
@@ -136,24 +137,48 @@ class Controller:
             self.weights, self.pending = self.pending, None
             self.state = self.weights.step.initial_state()
             self.reset_next = True
+            self._prepared = None
 
     def begin_episode(self):
         """Reset the memory at the next decision; swap in queued weights first."""
         with self._lock:
             self._swap_pending()
             self.reset_next = self.undecided_episode = True
+            self._prepared = None
+
+    def _step(self, model_input):
+        # Callers hold self._lock: one step from the current memory, nothing committed.
+        weights, episode_start = self.weights, self.reset_next
+        result = weights.step.decide(model_input, self.state, episode_start=episode_start,
+                                     greedy=self.greedy, generator=self.generator)
+        return model_input, self.greedy, weights, episode_start, result
+
+    def prepare(self, model_input: np.ndarray):
+        """
+        Take the step on ``model_input`` now, for :meth:`decide` on the same array to commit.
+
+        A control timer prepares as each scan arrives and decides at its tick on the newest one,
+        so the tick commits a step already taken: its work, and when its command goes out, no
+        longer depend on whether a scan came since the last tick. The memory steps at the tick
+        only, as before. A preparation is void once another is made, the memory or the weights
+        change (a swap, an episode start) or ``greedy`` does.
+        """
+        with self._lock:
+            self._prepared = self._step(model_input)
 
     def decide(self, model_input: np.ndarray) -> Optional[Step]:
         """
         Choose an action for one normalised scan; None when the model output is not finite.
 
+        The step :meth:`prepare` took on this very array is committed if it still holds.
         A non-finite output also resets the recurrent state, so one bad step cannot poison the
         rest of the episode.
         """
         with self._lock:
-            weights, episode_start = self.weights, self.reset_next
-            result = weights.step.decide(model_input, self.state, episode_start=episode_start,
-                                         greedy=self.greedy, generator=self.generator)
+            prepared, self._prepared = self._prepared, None
+            if prepared is None or prepared[0] is not model_input or prepared[1] != self.greedy:
+                prepared = self._step(model_input)
+            _, _, weights, episode_start, result = prepared
             self.reset_next = self.undecided_episode = False
             if not (np.all(np.isfinite(result.probabilities)) and math.isfinite(result.value)):
                 self.state = weights.step.initial_state()

@@ -209,9 +209,9 @@ def test_wrong_shapes_and_names_are_refused_by_the_model_and_the_robot(tmp_path,
     def huge_memory(metadata):  # sizes no parameter, only the state: N x N links, 40 GB
         metadata['model_config']['memory_slots'] = 100_000
     rewrite(path, policy, META, change_metadata=huge_memory)
-    with pytest.raises(CheckpointError,
-                       match=r'recurrent state of \d+ bytes \(memory_slots 100000'):
-        load_weights(path)
+    for load in (load_weights, load_checkpoint):  # before either makes anything of that size
+        with pytest.raises(CheckpointError, match=r'memory_slots 100000 is more than 2048'):
+            load(path)
 
 
 def test_unknown_versions_and_bad_metadata_are_refused(tmp_path, policy):

@@ -79,6 +79,53 @@ def test_non_finite_output_gives_no_decision_and_resets_the_memory():
     assert controller.reset_next
 
 
+def scans(count, seed=3):
+    generator = np.random.default_rng(seed)
+    return [generator.uniform(0.1, 1.0, 100).astype(np.float32) for _ in range(count)]
+
+
+def test_a_prepared_step_commits_as_the_same_step_taken_at_the_tick():
+    inputs = scans(6)
+    at_tick, prepared = Controller(weights('a'), seed=5), Controller(weights('a'), seed=5)
+    for model_input in inputs:
+        prepared.prepare(model_input)
+        assert prepared.decide(model_input) == at_tick.decide(model_input)
+
+
+def test_only_the_newest_scans_step_is_committed_and_the_memory_steps_once():
+    first, newest = scans(2)
+    reference, controller = Controller(weights('a'), greedy=True), Controller(weights('a'),
+                                                                              greedy=True)
+    controller.prepare(first)
+    controller.prepare(newest)
+    assert controller.decide(newest) == reference.decide(newest)
+    controller.prepare(first)  # a step on a scan the tick does not use is taken again
+    assert controller.decide(newest) == reference.decide(newest)
+    assert controller.decide(first) == reference.decide(first)
+
+
+@pytest.mark.parametrize('change', ['episode start', 'swap', 'greedy'])
+def test_a_preparation_is_void_once_the_memory_weights_or_greedy_change(change):
+    model_input, = scans(1)
+    controller = Controller(weights('a'), greedy=True)
+    controller.decide(model_input)
+    controller.prepare(model_input)
+    if change == 'episode start':
+        controller.begin_episode()
+    elif change == 'swap':
+        controller.offer(weights('b', seed=1), now=True)
+    else:
+        controller.greedy = False
+    step = controller.decide(model_input)
+    assert step.episode_start == (change != 'greedy')
+    assert step.version == ('b' if change == 'swap' else 'a')
+    fresh = Controller(weights(step.version, seed=1 if change == 'swap' else 0), greedy=True)
+    if change == 'greedy':
+        fresh.decide(model_input)
+    np.testing.assert_allclose(step.probabilities, fresh.decide(model_input).probabilities,
+                               atol=1e-6)
+
+
 def test_same_seed_same_sampled_actions():
     runs = []
     for _ in range(2):

@@ -17,6 +17,16 @@ ADDED_KEYS = {'critic': 'shared'}
 """Keys added after checkpoints were first shipped, with the value that older ones had."""
 
 
+MAX_MEMORY_SLOTS = 2048
+"""
+The most :attr:`ModelConfig.memory_slots` a config may name (the paper's memory has 64).
+
+The DNC's temporal link matrix holds ``N x N`` floats per batch element and sizes no parameter,
+so a checkpoint's metadata alone could otherwise ask for any amount of memory: 2048 slots is
+16 MiB per element, 100,000 would be 40 GB.
+"""
+
+
 class Variant(str, enum.Enum):
     """Which parts of MACN a policy has; the value is the command-line flag."""
 
@@ -129,6 +139,10 @@ class ModelConfig:
         if self.critic not in CRITICS:
             raise ModelError(f'ModelConfig.critic must be one of {list(CRITICS)}, got '
                              f'{self.critic!r}')
+        if self.memory_slots > MAX_MEMORY_SLOTS:
+            raise ModelError(f'ModelConfig.memory_slots {self.memory_slots} is more than '
+                             f'{MAX_MEMORY_SLOTS} (its N x N link matrix alone would take '
+                             f'{4 * self.memory_slots ** 2 >> 20} MiB per batch element)')
         if self.beams % self.grid_rows:
             raise ModelError(f'{self.beams} beams cannot be reshaped into {self.grid_rows} rows')
         if min(self.grid_rows, self.grid_columns) < self.value_pool:

@@ -27,7 +27,6 @@ State is the policy's own :class:`LSTMState` / :class:`DNCState` with numpy arra
 ``(1, ...)`` shapes; :meth:`NumpyStep.initial_state` makes the zero state.
 """
 
-import math
 from typing import Dict, NamedTuple, Optional, Tuple
 
 from macn_nav.model.config import ModelError
@@ -75,19 +74,6 @@ def _neighbourhoods(padded: np.ndarray) -> np.ndarray:
     stride_c, stride_y, stride_x = padded.strides
     return as_strided(padded, (channels, 3, 3, rows - 2, columns - 2),
                       (stride_c, stride_y, stride_x, stride_y, stride_x), writeable=False)
-
-
-MAX_STATE_BYTES = 64 << 20
-"""
-The largest recurrent state the step makes (64 MiB; the paper's 64-slot memory needs 20 KiB).
-
-The memory's link matrix grows with the square of ``memory_slots``, which sizes no parameter:
-a file naming 100,000 slots would otherwise have the step ask for 40 GB.
-"""
-
-
-def _elements(state) -> int:
-    return state if isinstance(state, int) else sum(_elements(part) for part in state)
 
 
 def parameter_shapes(config, variant, action_count: int) -> Dict[str, Tuple[int, ...]]:
@@ -143,16 +129,10 @@ class NumpyStep:
     :param variant: its :class:`macn_nav.model.Variant`.
     :param action_count: its number of actions.
     :raises ModelError: a parameter the step needs is missing, not float32 or not of the shape
-        :func:`parameter_shapes` gives; or a recurrent state above :data:`MAX_STATE_BYTES`.
+        :func:`parameter_shapes` gives.
     """
 
     def __init__(self, parameters, config, variant, action_count):
-        state_bytes = 4 * _elements(zero_state(config, variant.memory,
-                                               lambda *shape: math.prod(shape)))
-        if state_bytes > MAX_STATE_BYTES:
-            raise ModelError(f'a recurrent state of {state_bytes} bytes (memory_slots '
-                             f'{config.memory_slots}) is more than the step allows, '
-                             f'{MAX_STATE_BYTES}')
         for name, shape in parameter_shapes(config, variant, action_count).items():
             array = parameters.get(name)
             if array is None:

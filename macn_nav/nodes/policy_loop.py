@@ -8,6 +8,11 @@ between :meth:`PolicyLoop.start` and :meth:`PolicyLoop.halt`, the control timer.
 :meth:`PolicyLoop.close` releases all of it. The decisions themselves are
 :class:`macn_nav.control.Controller`'s.
 
+In ``control_mode: timer`` each valid scan's step is taken as it arrives
+(:meth:`Controller.prepare`) and the tick commits the newest scan's step and publishes it: the
+tick's work, and so the command's period, does not depend on whether a scan came since the last
+tick (with a lidar at the control rate, the scans and the ticks otherwise interleave by chance).
+
 The loader loads a rollback (``when: now``) at once, and an update for the next episode only
 while the loop holds the robot stopped (an episode ended, the watchdog, halted): the load's CPU
 then never competes with a period that drives, and the update still drives the next episode
@@ -201,10 +206,16 @@ class PolicyLoop:
         self.refusal = None
         stamp = (int(scan.header.stamp.sec), int(scan.header.stamp.nanosec))
         self.latest = (model_input, stamp, self.now())
-        if self.settings.act_on_scan and self.active and self.stopped_reason is None:
+        if not (self.active and self.stopped_reason is None):
+            return
+        if self.settings.act_on_scan:
             self.watchdog_tripped = False
             self.used_stamp = stamp
             self.command = (self.decide(model_input, stamp), stamp)
+        else:  # the step now; the tick commits it if this is still the newest scan
+            started = time.perf_counter()
+            self.controller.prepare(model_input)
+            self.stage_ms['inference'].append((time.perf_counter() - started) * 1e3)
 
     def log_scan_error(self, reason):
         # One line per distinct reason every 2 s: a flood of bad scans must not flood the log.
@@ -306,7 +317,8 @@ class PolicyLoop:
         started = time.perf_counter()
         step = self.controller.decide(model_input)
         decided = time.perf_counter()
-        self.stage_ms['inference'].append((decided - started) * 1e3)
+        if self.settings.act_on_scan:  # in timer mode the step was taken as the scan came
+            self.stage_ms['inference'].append((decided - started) * 1e3)
         if step is None:
             self.node.get_logger().error('model output is not finite: stopping for this step',
                                          throttle_duration_sec=2.0)
