@@ -409,6 +409,9 @@ def main():
         if args.policy_core not in (None, args.starve_core):
             parser.error('--starve-core pins the policy node: --policy-core must be the same')
         args.policy_core = args.starve_core
+    if args.learner_episodes and not args.learner_listening and args.episode_seconds <= 0:
+        parser.error('--learner-episodes needs --episode-seconds: the policy loads an update '
+                     'only while the robot stands still between episodes')
     if args.neighbour_hog and (args.learner_episodes or args.learner_core is None):
         parser.error('--neighbour-hog needs --learner-core and no --learner-episodes')
     if args.probe_core is not None:  # before the ROS threads exist, so that they inherit it
