@@ -35,7 +35,8 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    stopped, and again (``episodes_*`` counts them). A weights update for the next episode is
    loaded while the robot stands still, so without episodes it never loads. Latency counts the
    scans of episodes only (not their first 0.1 s: a scan may overtake the start); jitter spans
-   every period, the stopped ones too. Without it (0, the default) the robot drives throughout.
+   every period, the stopped ones too (``period_jitter_ms_driving*``: those between two driving
+   commands only). Without it (0, the default) the robot drives throughout.
 10. ``--policy-fifo PRIO`` runs the policy node in Linux's real-time ``SCHED_FIFO`` class at
     priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it): woken by a scan or its
     timer, it runs at once instead of waiting for the slice of whatever shares its core
@@ -230,13 +231,15 @@ def measure_jitter(probe, spec, periods, rng, episodes):
         raise RuntimeError('the watchdog did not stop the robot within 10 s of the last scan')
     stop = next(at for at, stopped in arrivals[driving:] if stopped)
     times = np.array([at for at, _ in arrivals[10:driving]])
+    moving = np.array([not stopped for _, stopped in arrivals[10:driving]])
     jitter = np.abs(np.diff(times) * 1e3 - 100.0)
     # A period the probe slept through (or the one after, whose message it took at once)
     # measures the probe, not the node.
     probe_stalled = np.zeros(jitter.size, bool)
     for start, end in stalls:
         probe_stalled |= (times[1:] >= start) & (times[:-1] <= end + 0.1)
-    return jitter, probe_stalled, stalls, stage_medians(stages), stop - last_scan
+    return (jitter, moving[1:] & moving[:-1], probe_stalled, stalls, stage_medians(stages),
+            stop - last_scan)
 
 
 def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None, idle=False,
@@ -302,9 +305,11 @@ def measure(probe, spec, args, rng, mode, phase, results):
               f'{args.scan_rate:g} Hz: {results[f"latency_ms{phase}"]} ms; lost {lost}; '
               f'p50 by stage {results[f"stages_ms_p50{phase}"]} ms')
     else:
-        jitter, probe_stalled, stalls, stages, watchdog = measure_jitter(
+        jitter, driving, probe_stalled, stalls, stages, watchdog = measure_jitter(
             probe, spec, args.periods, rng, episodes)
         results[f'period_jitter_ms{phase}'] = percentiles(jitter)
+        if args.episode_seconds > 0:  # the periods between two driving commands only
+            results[f'period_jitter_ms_driving{phase}'] = percentiles(jitter[driving])
         results[f'probe_stalls{phase}'] = {
             'count': len(stalls), 'max_ms': round(max(
                 (end - start for start, end in stalls), default=0.0) * 1e3, 1),

@@ -14,9 +14,10 @@ tick's work, and so the command's period, does not depend on whether a scan came
 tick (with a lidar at the control rate, the scans and the ticks otherwise interleave by chance).
 
 The loader loads a rollback (``when: now``) at once, and an update for the next episode only
-while the loop holds the robot stopped (an episode ended, the watchdog, halted): the load's CPU
-then never competes with a period that drives, and the update still drives the next episode
-(one offered before the episode's first decision drives it, :meth:`Controller.offer`).
+while the loop holds the robot stopped (an episode ended, the watchdog, halted), starting just
+after a control step: the load's CPU then never competes with a period that drives, nor delays
+the next zero command, and the update still drives the next episode (one offered before the
+episode's first decision drives it, :meth:`Controller.offer`).
 """
 
 import math
@@ -81,6 +82,7 @@ class PolicyLoop:
         self.newest_update = None
         self.closed = False
         self.update_ready = threading.Condition()
+        self.ticked = threading.Event()  # set as each control step ends
         self.loader = threading.Thread(target=self._load_updates, daemon=True)
         self.loader.start()
         self.timer = None
@@ -270,6 +272,14 @@ class PolicyLoop:
                 if self.closed:
                     return
                 update, self.newest_update = self.newest_update, None
+            if update.when != 'now':
+                # Start just after a control step, so the load has the period to itself (a
+                # stopped robot's zero commands keep their rate too); not waiting longer than
+                # two periods, for a loop without a timer (inactive).
+                self.ticked.clear()
+                self.ticked.wait(timeout=2.0 / self.control_rate)
+                if self.closed:
+                    return
             self._load_update(update)
 
     def _load_update(self, update):
@@ -287,6 +297,12 @@ class PolicyLoop:
                                     f'swap {update.when.replace("_", " ")}')
 
     def on_control_step(self):
+        try:
+            self._control_step()
+        finally:
+            self.ticked.set()
+
+    def _control_step(self):
         latest = self.latest
         if self.stopped_reason is not None:
             self.publish_command(Twist(), None)
