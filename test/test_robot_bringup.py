@@ -175,11 +175,13 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
     def started_with_a_pose():
         # The goal checker follows the base's odometry: a start event knows the pose. One
         # started before its first odometry message does not; the operator starts again.
+        # The start event is the evidence: a response can be lost under load (rmw_fastrtps
+        # drops it when the client's response reader matched the server too late).
         starts = sum(e.event == 'start' for e in events)
         future = start.call_async(Trigger.Request())
-        assert ros_node.spin_until(future.done, timeout=30.0) and future.result().success
         ros_node.spin_until(lambda: sum(e.event == 'start' for e in events) > starts,
-                            timeout=10.0)
+                            timeout=30.0)
+        assert not future.done() or future.result().success
         return any(e.event == 'start' and e.pose is not None for e in events)
     assert ros_node.spin_until(started_with_a_pose, timeout=60.0), events
     # The bag must hold the drive: measure it from when the policy's cmd_vel writer has matched
