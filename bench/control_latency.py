@@ -47,6 +47,7 @@ Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` 
 """
 
 import argparse
+import contextlib
 import gc
 import json
 import os
@@ -127,6 +128,19 @@ def on_core(core, argv):
     """``argv`` pinned to ``core`` (:func:`macn_nav.placement.pinned`); as is for None."""
     from macn_nav.placement import pinned
     return pinned('' if core is None else str(core), argv)
+
+
+@contextlib.contextmanager
+def cpu_hog(core):
+    """Keep a ``yes`` pinned to ``core`` busy while the block runs; nothing for None."""
+    hog = (None if core is None else
+           subprocess.Popen(on_core(core, ['yes']), stdout=subprocess.DEVNULL))
+    try:
+        yield
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
 
 
 def start_policy(domain, checkpoint, mode, core=None, fifo=0):
@@ -339,13 +353,10 @@ def run_modes(domain, args, spec, rng, work, results):
         policy_class = os.sched_getscheduler(policy.process.pid)
         results[f'policy_sched_{mode}'] = SCHEDULERS.get(policy_class, policy_class)
         probe = RosNode(domain, name=f'latency_probe_{mode}')
-        learner = hog = None
+        learner = None
         try:
             for phase in phases:
-                if phase == '_hog':
-                    hog = subprocess.Popen(on_core(args.learner_core, ['yes']),
-                                           stdout=subprocess.DEVNULL)
-                elif phase:
+                if phase == '_learning':
                     learner = start_learning(domain, args.checkpoint,
                                              0 if args.learner_listening else
                                              args.learner_episodes, args.learner_steps,
@@ -354,7 +365,8 @@ def run_modes(domain, args, spec, rng, work, results):
                     results['learner_cpus'] = sorted(
                         os.sched_getaffinity(learner.process.pid))
                 loaded = policy.log().count(') accepted')
-                measure(probe, spec, args, rng, mode, phase, results)
+                with cpu_hog(args.learner_core if phase == '_hog' else None):
+                    measure(probe, spec, args, rng, mode, phase, results)
                 # Weights updates loaded (and verified) in this phase.
                 loaded = policy.log().count(') accepted') - loaded
                 results[f'weights_loaded_{mode}{phase}'] = loaded
@@ -364,9 +376,6 @@ def run_modes(domain, args, spec, rng, work, results):
         finally:
             if learner is not None:
                 learner.stop()
-            if hog is not None:
-                hog.kill()
-                hog.wait()
             probe.close()
             policy.stop()
 
@@ -431,16 +440,10 @@ def main():
                'probe_cpus': sorted(os.sched_getaffinity(0)),
                'learner_listening': args.learner_listening}
     work = Path(tempfile.mkdtemp(prefix='control_latency_'))
-    hog = None
     if args.starve_core is not None:
-        hog = subprocess.Popen(on_core(args.starve_core, ['yes']), stdout=subprocess.DEVNULL)
         results['starved_core'] = args.starve_core
-    try:
+    with cpu_hog(args.starve_core):
         run_modes(lease.domain_id, args, spec, rng, work, results)
-    finally:
-        if hog is not None:
-            hog.kill()
-            hog.wait()
     seconds = np.concatenate([learned_seconds(work / mode) for mode in ('scan', 'timer')])
     if seconds.size:
         results['learn_seconds_per_episode'] = percentiles(seconds)

@@ -87,6 +87,16 @@ class Step(NamedTuple):
     """Version of the weights that chose."""
 
 
+class _Prepared(NamedTuple):
+    """A step :meth:`Controller.prepare` took and :meth:`Controller.decide` may commit."""
+
+    model_input: np.ndarray
+    greedy: bool
+    weights: Weights
+    episode_start: bool
+    result: object  # the step's Decision: action, probabilities, value, next state
+
+
 class Controller:
     """
     Drives one robot with a recurrent policy; thread-safe offers of new weights.
@@ -105,7 +115,7 @@ class Controller:
         self.pending: Optional[Weights] = None
         self.reset_next = True
         self.undecided_episode = True  # no decision yet since the episode began
-        self._prepared = None  # (model input, greedy, weights, episode start, step result)
+        self._prepared: Optional[_Prepared] = None
         self._lock = threading.Lock()
 
     def check_compatible(self, weights: Weights):
@@ -146,12 +156,12 @@ class Controller:
             self.reset_next = self.undecided_episode = True
             self._prepared = None
 
-    def _step(self, model_input):
+    def _step(self, model_input) -> _Prepared:
         # Callers hold self._lock: one step from the current memory, nothing committed.
         weights, episode_start = self.weights, self.reset_next
         result = weights.step.decide(model_input, self.state, episode_start=episode_start,
                                      greedy=self.greedy, generator=self.generator)
-        return model_input, self.greedy, weights, episode_start, result
+        return _Prepared(model_input, self.greedy, weights, episode_start, result)
 
     def prepare(self, model_input: np.ndarray):
         """
@@ -176,7 +186,8 @@ class Controller:
         """
         with self._lock:
             prepared, self._prepared = self._prepared, None
-            if prepared is None or prepared[0] is not model_input or prepared[1] != self.greedy:
+            if (prepared is None or prepared.model_input is not model_input
+                    or prepared.greedy != self.greedy):
                 prepared = self._step(model_input)
             _, _, weights, episode_start, result = prepared
             self.reset_next = self.undecided_episode = False

@@ -31,6 +31,23 @@ def policy_values(array) -> dict:
             for pair in status.values}
 
 
+def start_episode(ros_node, client, events, timeout=10.0) -> bool:
+    """
+    Call a ``start_episode`` Trigger; whether the episode's ``start`` event crossed the wire.
+
+    ``events`` is the list a latched ``macn/episode`` subscription fills. The event is the
+    evidence, not the response: rmw_fastrtps drops a response when the client's response reader
+    has not matched the server within 100 ms (under load; the request was served all the same,
+    ros2/rmw_fastrtps#704), a latched event is not lost. A response that came must say success.
+    """
+    starts = sum(event.event == 'start' for event in events)
+    future = client.call_async(client.srv_type.Request())
+    started = ros_node.spin_until(
+        lambda: sum(event.event == 'start' for event in events) > starts, timeout=timeout)
+    assert not future.done() or future.result().success
+    return started
+
+
 class DomainLease:
     """An exclusively held ROS_DOMAIN_ID; released when closed or when the process exits."""
 

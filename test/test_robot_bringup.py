@@ -30,7 +30,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 import yaml
 
-from ros_harness import policy_values, REPO_ROOT  # noqa: I100 - test helper module
+from ros_harness import policy_values, REPO_ROOT, start_episode  # noqa: I100 - test helper module
 
 ROBOT = [sys.executable, '-m', 'macn_nav.cli.robot']
 BASE = {'scan': '/base/scan', 'cmd_vel': '/base/cmd_vel', 'odom': '/base/odom'}
@@ -175,13 +175,7 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
     def started_with_a_pose():
         # The goal checker follows the base's odometry: a start event knows the pose. One
         # started before its first odometry message does not; the operator starts again.
-        # The start event is the evidence: a response can be lost under load (rmw_fastrtps
-        # drops it when the client's response reader matched the server too late).
-        starts = sum(e.event == 'start' for e in events)
-        future = start.call_async(Trigger.Request())
-        ros_node.spin_until(lambda: sum(e.event == 'start' for e in events) > starts,
-                            timeout=30.0)
-        assert not future.done() or future.result().success
+        start_episode(ros_node, start, events, timeout=30.0)
         return any(e.event == 'start' and e.pose is not None for e in events)
     assert ros_node.spin_until(started_with_a_pose, timeout=60.0), events
     # The bag must hold the drive: measure it from when the policy's cmd_vel writer has matched

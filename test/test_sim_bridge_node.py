@@ -13,7 +13,8 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
-from test_sim_maps import write_room_map  # noqa: I100 - test helper
+from ros_harness import start_episode  # noqa: I100 - test helper modules
+from test_sim_maps import write_room_map
 
 SIM = [sys.executable, '-m', 'sim_bridge.node', '--ros-args', '-p', 'publish_clock:=true',
        '-p', 'real_time_factor:=5.0']
@@ -26,21 +27,6 @@ def latched_events(ros_node):
         String, EPISODE_TOPIC, lambda m: events.append(EpisodeEvent.from_json(m.data)),
         latched_qos())
     return events
-
-
-def start_episode(ros_node, client, events):
-    """
-    Call ``start_episode`` and wait for the episode's ``start`` event to cross the wire.
-
-    The event is the evidence, not the response: rmw_fastrtps drops a response when the
-    client's response reader has not matched the server within 100 ms (under load; the request
-    was served all the same, ros2/rmw_fastrtps#704), a latched event is not lost.
-    """
-    starts = sum(event.event == 'start' for event in events)
-    future = client.call_async(client.srv_type.Request())
-    assert ros_node.spin_until(
-        lambda: sum(event.event == 'start' for event in events) > starts, timeout=10.0)
-    assert not future.done() or future.result().success
 
 
 def stamp_seconds(stamp):
@@ -122,7 +108,7 @@ def test_ends_count_only_on_evidence_from_after_the_start(launch, ros_node):
     assert start.wait_for_service(timeout_sec=10.0)
     bumper = ros_node.node.create_publisher(Bool, 'bumper', 10)
     assert ros_node.spin_until(lambda: bumper.get_subscription_count() >= 1, timeout=20.0)
-    start_episode(ros_node, start, events)
+    assert start_episode(ros_node, start, events)
     # A contact left over from before the start (never read clear since): not this episode's.
     stale = 0
 
@@ -151,7 +137,7 @@ def test_ends_count_only_on_evidence_from_after_the_start(launch, ros_node):
         pose = PoseStamped()
         pose.pose.position.x, pose.pose.orientation.w = x, 1.0
         poses.publish(pose)
-    start_episode(ros_node, start, events)
+    assert start_episode(ros_node, start, events)
     for _ in range(20):
         publish_pose(0.0)
         ros_node.spin_for(0.025)
@@ -181,7 +167,7 @@ def test_goal_and_timeout_from_motion_capture_poses(launch, ros_node):
         poses.publish(pose)
 
     def run_episode(x, y, outcome):
-        start_episode(ros_node, start, events)
+        assert start_episode(ros_node, start, events)
         publish_pose(0.0, 0.0)  # the robot placed at the start, outside the goal
 
         def ended():
