@@ -49,6 +49,9 @@ import torch
 SETTINGS = (LearnerNodeSettings, LearnerConfig)
 """The dataclasses whose fields are the node's parameters (:mod:`macn_nav.finetune.parameters`)."""
 
+UPDATE_WAIT_S = 5.0
+"""How long a stopping learner waits for the update under way (``macn_robot`` waits 10 s)."""
+
 
 def descriptor(parameter: Parameter) -> ParameterDescriptor:
     """Describe a settings parameter to ROS: its description and its range."""
@@ -185,6 +188,12 @@ class LearnerNode(Node):
         """Stop learning; hand the policy the best weights when newer ones drive."""
         self.stopping = True
         self.wake.set()
+        # The update under way ends first: it would otherwise publish after the best weights
+        # below (and the policy load it last), or run torch while the interpreter exits.
+        self.worker.join(timeout=UPDATE_WAIT_S)
+        if self.worker.is_alive():
+            self.get_logger().warn(f'an update still runs after {UPDATE_WAIT_S} s: exiting '
+                                   'without it')
         gate = self.tuner.gate
         if self.publish_best_on_exit and self.tuner.version != gate.good_version:
             self.announce(self.tuner.current_publication()._replace(
