@@ -38,7 +38,8 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    every period, the stopped ones too (``period_jitter_ms_driving*``: those between two driving
    commands only). Without it (0, the default) the robot drives throughout.
 10. ``--policy-fifo PRIO`` runs the policy node in Linux's real-time ``SCHED_FIFO`` class at
-    priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it): woken by a scan or its
+    priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it, Fast DDS's asynchronous
+    sender excepted, ``macn_nav.placement.real_time``): woken by a scan or its
     timer, it runs at once instead of waiting for the slice of whatever shares its core
     (``policy_sched_*`` records the class each mode ran in).
 

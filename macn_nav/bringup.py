@@ -7,12 +7,15 @@ it), :func:`start` launches them on the same topics (in simulation DDS discovery
 machine, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, unless the environment already says
 otherwise), :func:`run_episodes` counts the episodes' ends on ``macn/episode``,
 :func:`supervise` waits for a stop request or a dead node, :func:`activate_managed` takes a
-managed node through configure and activate, and :func:`stop` ends them (SIGINT, then SIGKILL).
+managed node through configure and activate, and :func:`stop` ends them (SIGINT, then SIGKILL);
+a launcher that dies, even by SIGKILL, interrupts them too.
 ``macn_bringup``, ``macn_robot`` and the benchmarks drive the stacks with these; only
 :func:`run_episodes` and :func:`activate_managed` import rclpy, when called.
 """
 
+import ctypes
 from dataclasses import dataclass
+import functools
 import os
 import signal
 import subprocess
@@ -77,10 +80,30 @@ def log_path(log_dir, name) -> str:
     return os.path.join(log_dir, f'{name}.log')
 
 
+PR_SET_PDEATHSIG = 1
+"""prctl(2)'s option: the signal a process gets when the thread that started it exits."""
+
+
+def interrupted_with_parent(prctl, parent: int):
+    """
+    Make the calling (just forked) process get SIGINT when ``parent`` dies, even by SIGKILL.
+
+    A supervisor that is killed must not leave its nodes running unsupervised, a policy still
+    driving: on SIGINT each node stops as on Ctrl-C (the policy with its final zero command). Kept
+    across ``exec`` (``taskset`` and ``chrt`` exec the node). ``prctl``: libc's, looked up by the
+    parent (no loader lock taken between fork and exec). A parent already gone would never send
+    it, so the child exits instead.
+    """
+    prctl(PR_SET_PDEATHSIG, signal.SIGINT)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 def start(commands, log_dir, local_only=True):
     """
     Start every ``(name, argv)`` in its own session, logging to ``log_dir/<name>.log``.
 
+    Each is interrupted (SIGINT) when this process dies, :func:`interrupted_with_parent`.
     ``local_only``: DDS discovery on this machine unless the environment says otherwise (the
     simulated stack); a robot's nodes keep the environment's discovery as it is.
     """
@@ -88,12 +111,13 @@ def start(commands, log_dir, local_only=True):
     if local_only:
         env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
+    with_parent = functools.partial(interrupted_with_parent, ctypes.CDLL(None).prctl, os.getpid())
     processes = []
     for name, argv in commands:
         log = open(log_path(log_dir, name), 'w')
-        processes.append((name, subprocess.Popen(argv, env=env, stdout=log,
-                                                 stderr=subprocess.STDOUT,
-                                                 start_new_session=True), log))
+        processes.append((name, subprocess.Popen(
+            argv, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+            preexec_fn=with_parent), log))
     return processes
 
 

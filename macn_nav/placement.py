@@ -7,11 +7,14 @@ thread it creates inherits the placement. ``macn_robot`` (``control_cpus``, ``le
 """
 
 import os
+from pathlib import Path
 import re
 import resource
 import shutil
 import subprocess
 from typing import Tuple
+
+from macn_nav.params_files import params_dirs
 
 MAX_PRIORITY = 99
 """The highest ``SCHED_FIFO`` priority Linux gives (``chrt --max``)."""
@@ -55,9 +58,64 @@ def pinning_refusal(cpus: str) -> str:
     return ''
 
 
+REAL_TIME_PROFILE = 'fastdds_real_time.xml'
+"""The Fast DDS profile (in ``params/``) that :func:`real_time` gives a process it starts."""
+
+PROFILE_VARIABLES = ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE')
+"""Where Fast DDS 3 and 2 (Jazzy's 2.14) read a profiles file of the user's from."""
+
+SENDER_THREAD_SETTING = 'builtin_controllers_sender_thread'
+"""The profile element that places Fast DDS's asynchronous sender thread."""
+
+
+def real_time_profile() -> str:
+    """Return the shipped :data:`REAL_TIME_PROFILE`: the source tree's or the installed one."""
+    for folder in params_dirs():
+        if (folder / REAL_TIME_PROFILE).is_file():
+            return str(folder / REAL_TIME_PROFILE)
+    raise FileNotFoundError(f'{REAL_TIME_PROFILE} is in no params folder of macn_nav')
+
+
 def real_time(priority: int, argv: list) -> list:
-    """``argv`` run in ``SCHED_FIFO`` at ``priority`` (``chrt``, which execs it); 0: as is."""
-    return ['chrt', '--fifo', str(priority)] + argv if priority else argv
+    """
+    ``argv`` run in ``SCHED_FIFO`` at ``priority`` (``chrt``, which execs it); 0: as is.
+
+    Every thread it creates inherits the class, Fast DDS's asynchronous sender too, which waits
+    for a writer's mutex by retrying ``try_lock`` without sleeping (ros2/rmw_fastrtps#666). Held
+    by another thread of the same priority on the same CPU, that mutex is never released: the
+    spinning thread never yields to it and the process livelocks (seen here: a policy pinned to
+    one CPU that never finished starting, its sender at 100 % of the CPU). So the process gets
+    :data:`REAL_TIME_PROFILE`, which starts that thread in ``SCHED_OTHER`` (any real-time thread
+    preempts it), unless the environment names a profiles file of the user's own
+    (:func:`profile_warning`).
+    """
+    if not priority:
+        return argv
+    command = ['chrt', '--fifo', str(priority)] + argv
+    if any(os.environ.get(name) for name in PROFILE_VARIABLES):
+        return command
+    return ['env', f'{PROFILE_VARIABLES[1]}={real_time_profile()}'] + command
+
+
+def profile_warning() -> str:
+    """
+    Why the user's own Fast DDS profiles file may livelock a :func:`real_time` process; ''.
+
+    '' when the environment names none, or the one it names places the sender thread.
+    """
+    for name in PROFILE_VARIABLES:
+        path = os.environ.get(name)
+        if not path:
+            continue
+        try:
+            if SENDER_THREAD_SETTING in Path(path).read_text():
+                return ''
+        except (OSError, UnicodeDecodeError):
+            pass
+        return (f'{name}={path} is used as it is and does not set <{SENDER_THREAD_SETTING}>: '
+                'a real-time process can livelock in Fast DDS unless that thread is '
+                f'SCHED_OTHER (copy it from {real_time_profile()})')
+    return ''
 
 
 def real_time_refusal(priority: int) -> str:

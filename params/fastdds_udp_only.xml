@@ -22,6 +22,11 @@
         <transport_id>macn_nav_udpv4</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <!-- As in fastdds_real_time.xml: a real-time policy (control_priority) cannot livelock. -->
+      <builtin_controllers_sender_thread>
+        <scheduling_policy>0</scheduling_policy>
+        <priority>0</priority>
+      </builtin_controllers_sender_thread>
     </rtps>
   </participant>
 </profiles>

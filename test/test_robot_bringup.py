@@ -6,9 +6,11 @@ would publish them) and never learns that a simulator is behind them.
 """
 
 from dataclasses import replace
+import glob
 import json
 import math
 import os
+from pathlib import Path
 import resource
 import signal
 import subprocess
@@ -21,7 +23,7 @@ from macn_nav.bringup import load_robot_config, robot_commands, RobotConfigError
 from macn_nav.cli import robot
 from macn_nav.events import EPISODE_TOPIC, EpisodeEvent
 from macn_nav.nodes.qos import latched_qos
-from macn_nav.placement import real_time_refusal
+from macn_nav.placement import profile_warning, real_time, real_time_refusal
 from nav_msgs.msg import Odometry
 import pytest
 from rcl_interfaces.srv import GetParameters
@@ -33,6 +35,7 @@ import yaml
 from ros_harness import policy_values, REPO_ROOT, start_episode  # noqa: I100 - test helper module
 
 ROBOT = [sys.executable, '-m', 'macn_nav.cli.robot']
+PROFILE = REPO_ROOT / 'params' / 'fastdds_real_time.xml'
 BASE = {'scan': '/base/scan', 'cmd_vel': '/base/cmd_vel', 'odom': '/base/odom'}
 
 
@@ -75,8 +78,9 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
     assert 'macn_nav.nodes.managed_policy_node' in commands['policy_node']
     # Refused at load where this process may not take it: its command line alone here.
     real_time = dict(robot_commands(replace(load_robot_config(path), control_priority=10)))
-    assert real_time['policy_node'][:7] == ['taskset', '-c', '0', 'chrt', '--fifo', '10',
-                                            sys.executable]
+    assert real_time['policy_node'][:9] == ['taskset', '-c', '0', 'env',
+                                            f'FASTRTPS_DEFAULT_PROFILES_FILE={PROFILE}',
+                                            'chrt', '--fifo', '10', sys.executable]
     for name in ('policy_node', 'learner_node'):
         argv = commands[name]
         # After the params file, so that it wins over the node's section.
@@ -86,6 +90,27 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
     assert recorder[recorder.index('-o') + 1] == str(tmp_path / 'bag')
     assert {'/base/scan', '/base/cmd_vel', '/base/odom', '/macn/decision'} <= set(recorder)
     assert '/scan' not in recorder
+
+
+def test_a_real_time_policy_keeps_fast_dds_sender_thread_out_of_real_time(tmp_path, monkeypatch):
+    shipped = PROFILE.read_text()
+    assert '<builtin_controllers_sender_thread>' in shipped
+    assert '<scheduling_policy>0</scheduling_policy>' in shipped  # SCHED_OTHER
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE', raising=False)
+    monkeypatch.delenv('FASTDDS_DEFAULT_PROFILES_FILE', raising=False)
+    assert real_time(0, ['node']) == ['node']
+    assert profile_warning() == ''
+    # A profiles file of the user's own is kept; one that does not place the thread is warned of.
+    own = tmp_path / 'own.xml'
+    own.write_text('<profiles/>\n')
+    monkeypatch.setenv('FASTDDS_DEFAULT_PROFILES_FILE', str(own))
+    assert real_time(10, ['node']) == ['chrt', '--fifo', '10', 'node']
+    warning = profile_warning()
+    assert f'FASTDDS_DEFAULT_PROFILES_FILE={own} is used as it is' in warning
+    assert str(PROFILE) in warning
+    udp_only = PROFILE.parent / 'fastdds_udp_only.xml'
+    monkeypatch.setenv('FASTDDS_DEFAULT_PROFILES_FILE', str(udp_only))
+    assert profile_warning() == ''
 
 
 @pytest.mark.parametrize('text, reason', [
@@ -202,9 +227,37 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
     assert sim.running(), 'the bring-up touched the robot'
 
 
+def threads(pid) -> list:
+    """``(name, scheduling class)`` of each thread of ``pid`` (``os.SCHED_*``)."""
+    tasks = os.listdir(f'/proc/{pid}/task')
+    return [(Path(f'/proc/{pid}/task/{task}/comm').read_text().strip(),
+             os.sched_getscheduler(int(task))) for task in tasks]
+
+
 def thread_classes(pid) -> list:
     """Return the scheduling class of each thread of ``pid``, sorted (``os.SCHED_*``)."""
-    return sorted(os.sched_getscheduler(int(task)) for task in os.listdir(f'/proc/{pid}/task'))
+    return sorted(kind for _, kind in threads(pid))
+
+
+def real_time_threads() -> list:
+    """``(pid, tid, name, priority, CPUs)`` of every user-space real-time thread, for a report."""
+    found = []
+    for stat_path in glob.glob('/proc/[0-9]*/task/[0-9]*/stat'):
+        try:
+            with open(stat_path) as stat:
+                name, fields = stat.read().rsplit(')', 1)
+            fields = fields.split()
+            tid = int(stat_path.split('/')[4])
+            # Field 9 (the task's flags) marks kernel threads (PF_KTHREAD); 40, 41: rt_priority
+            # and policy, counted from the state (field 3), which starts ``fields``.
+            kernel_thread = int(fields[6]) & 0x00200000
+            if kernel_thread or int(fields[38]) not in (os.SCHED_FIFO, os.SCHED_RR):
+                continue
+            found.append((int(stat_path.split('/')[2]), tid, name.split('(', 1)[1],
+                          int(fields[37]), sorted(os.sched_getaffinity(tid))))
+        except (OSError, IndexError, ValueError):
+            continue  # exited while listed
+    return found
 
 
 def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path):
@@ -219,17 +272,23 @@ def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path)
     checker = int(bringup.search(r'^goal_checker: pid (\d+)').group(1))
     # Once it is ready its DDS threads exist too: every one on the control CPU.
     log = tmp_path / 'logs' / 'policy_node.log'
-    assert ros_node.spin_until(lambda: 'policy ready' in log.read_text(), timeout=120.0)
+    # Starting takes a few seconds of CPU: a real-time policy that cannot get them in 120 s
+    # shares its CPU with another real-time thread that will not yield, which the report names.
+    assert ros_node.spin_until(lambda: 'policy ready' in log.read_text(), timeout=120.0), (
+        f'real-time threads (pid, tid, name, priority, CPUs): {real_time_threads()}')
     assert {os.sched_getaffinity(int(task)) == {control}
             for task in os.listdir(f'/proc/{policy}/task')} == {True}
     assert os.sched_getaffinity(checker) == os.sched_getaffinity(0)
     if priority:
-        # Every thread real-time but the weights loader, which leaves it as it starts.
+        # Every thread real-time but two: the weights loader, which leaves it as it starts, and
+        # Fast DDS's asynchronous sender, started out of it by the profile (placement.real_time).
         def loader_left():
             classes = thread_classes(policy)
-            return classes.count(os.SCHED_OTHER) == 1 and set(classes) == {
+            return classes.count(os.SCHED_OTHER) == 2 and set(classes) == {
                 os.SCHED_OTHER, os.SCHED_FIFO}
         assert ros_node.spin_until(loader_left, timeout=10.0), thread_classes(policy)
+        assert [name for name, kind in threads(policy) if kind == os.SCHED_OTHER
+                and name.startswith('dds.asyn.')], threads(policy)
         assert os.sched_getparam(policy).sched_priority == priority
         assert set(thread_classes(checker)) == {os.SCHED_OTHER}
     assert bringup.stop(signal.SIGINT, timeout=60.0) == 0, bringup.log()
@@ -253,3 +312,26 @@ def test_macn_robot_exits_non_zero_when_a_node_dies(launch, ros_node, tmp_path):
     assert died.group(1).endswith('policy_node.log')
     bringup.wait_for_line(r'^stopped: policy_node -9, goal_checker 0', timeout=5.0)
     assert not os.path.exists(f'/proc/{checker}'), 'the goal checker was left running'
+
+
+def exited(pid) -> bool:
+    """Tell whether the process has ended: gone, or a zombie not reaped yet by its new parent."""
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            return stat.read().rsplit(')', 1)[1].split()[0] in 'ZX'
+    except FileNotFoundError:
+        return True
+
+
+def test_a_killed_macn_robot_takes_its_nodes_with_it(launch, ros_node, tmp_path):
+    config = write_config(tmp_path / 'robot.yaml')
+    bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
+                     timeout=180.0)
+    nodes = {name: int(bringup.search(rf'^{name}: pid (\d+)').group(1))
+             for name in ('policy_node', 'goal_checker')}
+    log = tmp_path / 'logs' / 'policy_node.log'
+    assert ros_node.spin_until(lambda: 'policy ready' in log.read_text(), timeout=120.0)
+    # No chance to stop them itself: each gets SIGINT from the kernel as on Ctrl-C.
+    os.kill(bringup.process.pid, signal.SIGKILL)
+    assert ros_node.spin_until(lambda: all(map(exited, nodes.values())), timeout=60.0), {
+        name: exited(pid) for name, pid in nodes.items()}

@@ -13,7 +13,9 @@ environment's.
 It runs until Ctrl-C (SIGINT) or SIGTERM, which it forwards to each node in turn, the policy
 first (its final zero command goes out while the recorder still records); it exits 0 when every
 node stopped cleanly. When a node dies it says which, with its log, stops the others and exits
-1; a YAML it cannot use is one line and exit 2. Example: ``macn_robot params/robot.yaml``.
+1; killed itself, even by SIGKILL, its nodes are interrupted as on Ctrl-C (the kernel sends
+them SIGINT). A YAML it cannot use is one line and exit 2. Example:
+``macn_robot params/robot.yaml``.
 """
 
 import argparse
@@ -23,6 +25,7 @@ import sys
 
 from macn_nav.bringup import activate_managed, load_robot_config, log_path, robot_commands
 from macn_nav.bringup import RobotConfigError, start, stop, supervise
+from macn_nav.placement import profile_warning
 
 
 def parse_args(argv=None):
@@ -45,6 +48,9 @@ def main(argv=None):
         print(f'macn_robot: {error}', file=sys.stderr)
         return 2
     commands = robot_commands(config)
+    warning = profile_warning() if config.control_priority else ''
+    if warning:
+        print(f'macn_robot: warning: control_priority: {warning}', file=sys.stderr, flush=True)
     if args.dry_run:
         for name, argv_ in commands:
             print(f'{name}: {" ".join(argv_)}')
