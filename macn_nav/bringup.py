@@ -84,26 +84,31 @@ PR_SET_PDEATHSIG = 1
 """prctl(2)'s option: the signal a process gets when the thread that started it exits."""
 
 
-def interrupted_with_parent(prctl, parent: int):
-    """
-    Make the calling (just forked) process get SIGINT when ``parent`` dies, even by SIGKILL.
-
-    A supervisor that is killed must not leave its nodes running unsupervised, a policy still
-    driving: on SIGINT each node stops as on Ctrl-C (the policy with its final zero command). Kept
-    across ``exec`` (``taskset`` and ``chrt`` exec the node). ``prctl``: libc's, looked up by the
-    parent (no loader lock taken between fork and exec). A parent already gone would never send
-    it, so the child exits instead.
-    """
+def _interrupted_with_parent(prctl, parent: int):
     prctl(PR_SET_PDEATHSIG, signal.SIGINT)
-    if os.getppid() != parent:
+    if os.getppid() != parent:  # gone already: it would never send the signal
         os._exit(1)
+
+
+def interrupted_with_this_thread():
+    """
+    Return a ``preexec_fn`` that has the child interrupted (SIGINT) when this thread ends.
+
+    A launcher that dies, even by SIGKILL, must not leave its nodes running unsupervised, a
+    policy still driving: on SIGINT each node stops as on Ctrl-C (the policy with its final
+    zero command). The kernel sends it when the thread that started the child exits (prctl(2),
+    ``PR_SET_PDEATHSIG``), so start children from a thread that outlives them (the main one).
+    Kept across ``exec`` (``taskset`` and ``chrt`` exec the node). libc's ``prctl`` is looked up
+    here, so that the child takes no loader lock between fork and exec.
+    """
+    return functools.partial(_interrupted_with_parent, ctypes.CDLL(None).prctl, os.getpid())
 
 
 def start(commands, log_dir, local_only=True):
     """
     Start every ``(name, argv)`` in its own session, logging to ``log_dir/<name>.log``.
 
-    Each is interrupted (SIGINT) when this process dies, :func:`interrupted_with_parent`.
+    Each is interrupted (SIGINT) when this process dies, :func:`interrupted_with_this_thread`.
     ``local_only``: DDS discovery on this machine unless the environment says otherwise (the
     simulated stack); a robot's nodes keep the environment's discovery as it is.
     """
@@ -111,7 +116,7 @@ def start(commands, log_dir, local_only=True):
     if local_only:
         env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
-    with_parent = functools.partial(interrupted_with_parent, ctypes.CDLL(None).prctl, os.getpid())
+    with_parent = interrupted_with_this_thread()
     processes = []
     for name, argv in commands:
         log = open(log_path(log_dir, name), 'w')

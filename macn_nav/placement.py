@@ -131,6 +131,10 @@ def real_time_refusal(priority: int) -> str:
         return f'{priority} is not a real-time priority (1 to {MAX_PRIORITY}; 0: none)'
     if shutil.which('chrt') is None:
         return 'needs chrt (util-linux), which is not on the PATH'
+    try:
+        real_time_profile()
+    except FileNotFoundError as error:
+        return f'{error} (reinstall the package)'
     trial = subprocess.run(real_time(priority, ['true']), capture_output=True, text=True)
     if trial.returncode == 0:
         return ''

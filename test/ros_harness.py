@@ -17,6 +17,8 @@ import tempfile
 import threading
 import time
 
+from macn_nav.bringup import interrupted_with_this_thread
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DIR = REPO_ROOT.parent / 'shared'
 LOCK_DIR = Path(tempfile.gettempdir()) / 'macn_nav_ros_domains'
@@ -101,7 +103,9 @@ class NodeProcess:
         self.process = subprocess.Popen(
             self.argv, env=ros_environment(domain_id, env), cwd=cwd or REPO_ROOT,
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, start_new_session=True)
+            text=True, start_new_session=True,
+            # A test process that is killed (a CI timeout) leaves no node behind in its domain.
+            preexec_fn=interrupted_with_this_thread())
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 

@@ -18,6 +18,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
+from macn_nav import placement
 from macn_nav.bags import BagReader
 from macn_nav.bringup import load_robot_config, robot_commands, RobotConfigError
 from macn_nav.cli import robot
@@ -111,6 +112,9 @@ def test_a_real_time_policy_keeps_fast_dds_sender_thread_out_of_real_time(tmp_pa
     udp_only = PROFILE.parent / 'fastdds_udp_only.xml'
     monkeypatch.setenv('FASTDDS_DEFAULT_PROFILES_FILE', str(udp_only))
     assert profile_warning() == ''
+    # An install without the shipped profile is refused at load, before any chrt.
+    monkeypatch.setattr(placement, 'params_dirs', lambda: [])
+    assert 'fastdds_real_time.xml is in no params folder' in real_time_refusal(10)
 
 
 @pytest.mark.parametrize('text, reason', [
