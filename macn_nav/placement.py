@@ -48,7 +48,7 @@ def pinned(cpus: str, argv: list) -> list:
 
 
 def pinning_refusal(cpus: str) -> str:
-    """Why ``argv`` could not be :func:`pinned` to ``cpus``; '' when it can."""
+    """Why a command cannot be :func:`pinned` to ``cpus`` (bad list, no taskset); '': it can."""
     try:
         parse_cpus(cpus)
     except ValueError as error:
