@@ -327,3 +327,18 @@ def test_sigkill_mid_update_leaves_cmd_vel_at_10_hz_and_a_restart_resumes(
     assert robot.stream_until(lambda: any(u.version == 'test-v1+ft1' for u in robot.updates),
                               timeout=30.0), restarted.log()
     restarted.wait_for_line(r'episode 1 learned', timeout=10.0)
+
+
+def test_sigint_mid_update_lets_the_update_finish_and_exits_0(
+        launch, ros_node, checkpoint, tmp_path):
+    stack = start_stack(launch, checkpoint, tmp_path / 'run')
+    robot = Robot(ros_node)
+    robot.wait_for_graph(stack['learner'])
+    robot.run_episode(4.0, 'goal')
+    assert robot.stream_until(lambda: stack['learner'].search('learning from an episode'),
+                              timeout=30.0)
+    # Stopped mid-update, the learner finishes it (and publishes what it gives) before it hands
+    # over and exits: nothing of it runs while the interpreter is torn down.
+    assert stack['learner'].stop(signal.SIGINT, timeout=30.0) == 0, stack['learner'].log()
+    log = stack['learner'].log()
+    assert log.index('episode 1 learned') > log.index('learning from an episode'), log
