@@ -71,19 +71,20 @@ def launch(request, ros_domain):
     """Start executables in this test's domain; stop them afterwards, printing logs on failure."""
     started = []
 
-    def start(argv, name=None, ready_line=None, timeout=30.0, env=None):
+    def start(argv, name=None, ready_line=None, timeout=30.0, env=None, stop_timeout=10.0):
+        """``stop_timeout``: SIGINT to SIGKILL at the end (a launcher: above its own stop's)."""
         process = NodeProcess(argv, ros_domain, name=name, env=env)
-        started.append(process)
+        started.append((process, stop_timeout))
         if ready_line is not None:
             process.wait_for_line(ready_line, timeout=timeout)
         return process
 
     yield start
-    for process in started:
-        process.stop()
+    for process, stop_timeout in started:
+        process.stop(timeout=stop_timeout)
     failed = getattr(request.node, 'report_call', None)
     if failed is not None and failed.failed:
-        for process in started:
+        for process, _ in started:
             print(f'----- log of {process.name} -----\n{process.log()}')
 
 

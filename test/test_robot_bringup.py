@@ -37,6 +37,8 @@ from ros_harness import policy_values, REPO_ROOT, start_episode  # noqa: I100 - 
 
 ROBOT = [sys.executable, '-m', 'macn_nav.cli.robot']
 PROFILE = REPO_ROOT / 'params' / 'fastdds_real_time.xml'
+# Above macn_robot's own stop (10 s per node, then SIGKILL): at teardown it ends its nodes itself.
+ROBOT_STOP_S = 45.0
 BASE = {'scan': '/base/scan', 'cmd_vel': '/base/cmd_vel', 'odom': '/base/odom'}
 
 
@@ -183,7 +185,7 @@ def test_macn_robot_drives_the_robot_and_ctrl_c_leaves_a_zero_command_last(launc
     bag = tmp_path / 'bag'
     config = write_config(tmp_path / 'robot.yaml', managed=True, record=str(bag))
     bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
-                     timeout=180.0)
+                     timeout=180.0, stop_timeout=ROBOT_STOP_S)
     for name in ('policy_node', 'goal_checker', 'recorder'):
         log = bringup.search(rf'^{name}: pid \d+, log (\S+)')
         assert log and os.path.isfile(log.group(1)), bringup.log()
@@ -271,7 +273,7 @@ def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path)
     config = write_config(tmp_path / 'robot.yaml', control_cpus=str(control),
                           control_priority=priority)
     bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
-                     timeout=180.0)
+                     timeout=180.0, stop_timeout=ROBOT_STOP_S)
     policy = int(bringup.search(r'^policy_node: pid (\d+)').group(1))
     checker = int(bringup.search(r'^goal_checker: pid (\d+)').group(1))
     # Once it is ready its DDS threads exist too: every one on the control CPU.
@@ -301,7 +303,7 @@ def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path)
 def test_macn_robot_exits_non_zero_when_a_node_dies(launch, ros_node, tmp_path):
     config = write_config(tmp_path / 'robot.yaml')
     bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
-                     timeout=180.0)
+                     timeout=180.0, stop_timeout=ROBOT_STOP_S)
     # Both nodes up (their services answer), then the policy dies.
     for service in ('/goal_checker/start_episode', '/policy_node/get_parameters'):
         client = ros_node.node.create_client(
@@ -330,7 +332,7 @@ def exited(pid) -> bool:
 def test_a_killed_macn_robot_takes_its_nodes_with_it(launch, ros_node, tmp_path):
     config = write_config(tmp_path / 'robot.yaml')
     bringup = launch(ROBOT + [str(config)], name='macn_robot', ready_line='running;',
-                     timeout=180.0)
+                     timeout=180.0, stop_timeout=ROBOT_STOP_S)
     nodes = {name: int(bringup.search(rf'^{name}: pid (\d+)').group(1))
              for name in ('policy_node', 'goal_checker')}
     log = tmp_path / 'logs' / 'policy_node.log'
