@@ -9,6 +9,8 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
    probe timestamps arrivals in its own loop, so it also records its own pauses longer than
    :data:`PROBE_STALL` (``probe_stalls``: count, longest, periods they span) and, where there
    were any, the jitter over the periods it was awake through (``period_jitter_ms_probe_awake``).
+   ``command_after_scan_ms``: how long after the newest scan's publication each command arrived
+   (p1 / p50 / p99), the phase between the probe's scans and the policy's timer.
 3. Where the time goes: the node's own per-stage medians from ``/diagnostics`` (adapter,
    inference, publish; :data:`macn_nav.nodes.policy_loop.STAGES`), the rest of the median
    latency being DDS, (de)serialisation and the executor; and inference's share of the period.
@@ -226,6 +228,7 @@ def measure_jitter(probe, spec, periods, rng, episodes):
     publisher = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
     deadline = time.perf_counter() + 1.0 + periods * 0.1
     next_scan = last_scan = looped = time.perf_counter()
+    sent = []  # perf_counter of each scan published
     stalls = []  # (start, end) of the probe's own pauses: it timestamps arrivals late there
     # Scans stop within an episode, so that it is the watchdog that stops the robot.
     while time.perf_counter() < deadline or not episodes.driving(time.perf_counter()):
@@ -233,6 +236,7 @@ def measure_jitter(probe, spec, periods, rng, episodes):
             episodes.timed()
             publisher.publish(scan_message(spec, time.time_ns(), rng))
             last_scan = time.perf_counter()
+            sent.append(last_scan)
             next_scan += 0.1
         probe.executor.spin_once(timeout_sec=0.002)
         now = time.perf_counter()
@@ -253,8 +257,12 @@ def measure_jitter(probe, spec, periods, rng, episodes):
     probe_stalled = np.zeros(jitter.size, bool)
     for start, end in stalls:
         probe_stalled |= (times[1:] >= start) & (times[:-1] <= end + 0.1)
+    # Scans and ticks both come at 10 Hz: their phase is set by when each timer started and
+    # drifts slowly, and a tick that falls while the policy handles a scan waits for it.
+    sent = np.array(sent)
+    after_scan = (times - sent[np.maximum(np.searchsorted(sent, times) - 1, 0)]) * 1e3
     return (jitter, moving[1:] & moving[:-1], probe_stalled, stalls, stage_medians(stages),
-            stop - last_scan)
+            stop - last_scan, after_scan)
 
 
 def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None, idle=False,
@@ -320,9 +328,13 @@ def measure(probe, spec, args, rng, mode, phase, results):
               f'{args.scan_rate:g} Hz: {results[f"latency_ms{phase}"]} ms; lost {lost}; '
               f'p50 by stage {results[f"stages_ms_p50{phase}"]} ms')
     else:
-        jitter, driving, probe_stalled, stalls, stages, watchdog = measure_jitter(
+        jitter, driving, probe_stalled, stalls, stages, watchdog, after_scan = measure_jitter(
             probe, spec, args.periods, rng, episodes)
         results[f'period_jitter_ms{phase}'] = percentiles(jitter)
+        # How long after the newest scan's publication each command arrived (the phase).
+        results[f'command_after_scan_ms{phase}'] = {
+            name: round(float(np.percentile(after_scan, q)), 3)
+            for name, q in (('p1', 1), ('p50', 50), ('p99', 99))}
         if args.episode_seconds > 0:  # the periods between two driving commands only
             results[f'period_jitter_ms_driving{phase}'] = percentiles(jitter[driving])
         results[f'probe_stalls{phase}'] = {
