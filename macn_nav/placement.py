@@ -12,7 +12,7 @@ import re
 import resource
 import shutil
 import subprocess
-from typing import Tuple
+from typing import Optional, Tuple
 
 from macn_nav.params_files import params_dirs
 
@@ -68,6 +68,14 @@ SENDER_THREAD_SETTING = 'builtin_controllers_sender_thread'
 """The profile element that places Fast DDS's asynchronous sender thread."""
 
 
+def user_profiles_file() -> Optional[Tuple[str, str]]:
+    """``(variable, path)`` of the Fast DDS profiles file the environment names; None: none."""
+    for name in PROFILE_VARIABLES:
+        if os.environ.get(name):
+            return name, os.environ[name]
+    return None
+
+
 def real_time_profile() -> str:
     """Return the shipped :data:`REAL_TIME_PROFILE`: the source tree's or the installed one."""
     for folder in params_dirs():
@@ -92,7 +100,7 @@ def real_time(priority: int, argv: list) -> list:
     if not priority:
         return argv
     command = ['chrt', '--fifo', str(priority)] + argv
-    if any(os.environ.get(name) for name in PROFILE_VARIABLES):
+    if user_profiles_file() is not None:
         return command
     return ['env', f'{PROFILE_VARIABLES[1]}={real_time_profile()}'] + command
 
@@ -103,19 +111,18 @@ def profile_warning() -> str:
 
     '' when the environment names none, or the one it names places the sender thread.
     """
-    for name in PROFILE_VARIABLES:
-        path = os.environ.get(name)
-        if not path:
-            continue
-        try:
-            if SENDER_THREAD_SETTING in Path(path).read_text():
-                return ''
-        except (OSError, UnicodeDecodeError):
-            pass
-        return (f'{name}={path} is used as it is and does not set <{SENDER_THREAD_SETTING}>: '
-                'a real-time process can livelock in Fast DDS unless that thread is '
-                f'SCHED_OTHER (copy it from {real_time_profile()})')
-    return ''
+    named = user_profiles_file()
+    if named is None:
+        return ''
+    name, path = named
+    try:
+        if SENDER_THREAD_SETTING in Path(path).read_text():
+            return ''
+    except (OSError, UnicodeDecodeError):
+        pass
+    return (f'{name}={path} is used as it is and does not set <{SENDER_THREAD_SETTING}>: '
+            'a real-time process can livelock in Fast DDS unless that thread is '
+            f'SCHED_OTHER (copy it from {real_time_profile()})')
 
 
 def real_time_refusal(priority: int) -> str:
