@@ -7,9 +7,11 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
+from macn_nav.control import load_weights
 from macn_nav.events import (Decision, DECISION_TOPIC, EPISODE_TOPIC, EpisodeEvent,
                              WEIGHTS_TOPIC, WeightsUpdate)
-from macn_nav.nodes.policy_loop import STAGES
+from macn_nav.nodes.policy_loop import PolicyLoop, STAGES
+from macn_nav.nodes.policy_parameters import declare_policy_parameters
 from macn_nav.nodes.qos import latched_qos
 from macn_nav.scan import ScanSpec
 import numpy as np
@@ -203,6 +205,29 @@ def test_diagnostics_say_where_a_scans_time_goes(policy, ros_node):
               if value.key.endswith(('_ms_p50', '_ms_max'))}
     assert set(values) == {f'{stage}_ms_{name}' for stage in STAGES for name in ('p50', 'max')}
     assert all(values[f'{stage}_ms_max'] >= values[f'{stage}_ms_p50'] for stage in STAGES)
+
+
+def test_the_health_report_waits_for_the_command_of_the_next_control_step(
+        checkpoint, ros_node):
+    # The loop on a node of this process, its timer not spun: the steps are called here.
+    node = ros_node.node
+    weights = load_weights(checkpoint)
+    loop = PolicyLoop(node, weights, declare_policy_parameters(node, weights))
+    reports = []  # the commands published when each report ran
+    try:
+        loop.start()
+        loop.after_next_step(lambda: reports.append(('first', loop.steps_this_second)))
+        loop.after_next_step(lambda: reports.append(('newest', loop.steps_this_second)))
+        assert reports == []
+        loop.on_control_step()  # no scan: the watchdog's zero command, then the report
+        loop.on_control_step()
+        assert reports == [('newest', 1)]
+        loop.after_next_step(lambda: reports.append(('pending', loop.steps_this_second)))
+        loop.halt()  # no step follows: a request now runs at once, the pending one never
+        loop.after_next_step(lambda: reports.append(('halted', loop.steps_this_second)))
+        assert reports == [('newest', 1), ('halted', 2)]
+    finally:
+        loop.close()
 
 
 def test_diagnostics_count_the_readers_and_writers_the_policy_matched(policy, ros_node):

@@ -124,6 +124,13 @@ class ManagedPolicyNode(LifecycleNode):
             self.loop.halt()
 
     def publish_health(self):
+        """Report the state on /diagnostics; while the loop drives, after its next command."""
+        if self.loop is None:
+            self.report_health()
+        else:
+            self.loop.after_next_step(self.report_health)
+
+    def report_health(self):
         """Report the lifecycle state (and, while active, the loop's health) on /diagnostics."""
         label = self.state_label()
         if self.loop is not None and self.loop.active:

@@ -14,10 +14,13 @@ tick's work, and so the command's period, does not depend on whether a scan came
 tick (with a lidar at the control rate, the scans and the ticks otherwise interleave by chance).
 
 The loader loads a rollback (``when: now``) at once, and an update for the next episode only
-while the loop holds the robot stopped (an episode ended, the watchdog, halted), starting just
-after a control step: the load's CPU then never competes with a period that drives, nor delays
-the next zero command, and the update still drives the next episode (one offered before the
-episode's first decision drives it, :meth:`Controller.offer`).
+while the loop holds the robot stopped (an episode ended, the watchdog, halted), starting half a
+period after a control step: the load's CPU then never competes with a period that drives, nor
+with the delivery of the last command or the next one, and the update still drives the next
+episode (one offered before the episode's first decision drives it, :meth:`Controller.offer`).
+
+The node's other periodic work (the 1 Hz health report) runs through
+:meth:`PolicyLoop.after_next_step`, right after a command rather than just before one.
 """
 
 import math
@@ -83,6 +86,7 @@ class PolicyLoop:
         self.closed = False
         self.update_ready = threading.Condition()
         self.ticked = threading.Event()  # set as each control step ends
+        self.after_step = None  # what after_next_step deferred to the end of the next step
         self.loader = threading.Thread(target=self._load_updates, daemon=True)
         self.loader.start()
         self.timer = None
@@ -122,8 +126,24 @@ class PolicyLoop:
         if self.timer is not None:
             self.node.destroy_timer(self.timer)
             self.timer = None
+        self.after_step = None  # with no step to follow, the next request runs at once
         self.stop_robot()
         self.standstill_changed()
+
+    def after_next_step(self, work):
+        """
+        Run ``work()`` right after the next control step, or now while the timer is stopped.
+
+        For the node's own periodic work, on the executor's thread: the 1 Hz health report's
+        timer, started with the control timer, expires with every tenth control step and ran
+        first, so every tenth command was ~1.5 ms late (the idle jitter p99; BENCHMARKS.md,
+        "Control loop over DDS"). After a command nothing is due for a period. The newest
+        request replaces one not run yet.
+        """
+        if self.active:
+            self.after_step = work
+        else:
+            work()
 
     @property
     def standing_still(self) -> bool:
@@ -273,11 +293,16 @@ class PolicyLoop:
                     return
                 update, self.newest_update = self.newest_update, None
             if update.when != 'now':
-                # Start just after a control step, so the load has the period to itself (a
-                # stopped robot's zero commands keep their rate too); not waiting longer than
-                # two periods, for a loop without a timer (inactive).
+                # Start half a period after a control step, so that the load holds neither the
+                # core nor the GIL while a driver on this core takes the last command or the
+                # loop makes the next (a stopped robot's zero commands keep their rate too;
+                # started at once after the step, a load made that command's arrival ~2 ms
+                # late). Not waiting longer than two periods for a loop without a timer.
                 self.ticked.clear()
-                self.ticked.wait(timeout=2.0 / self.control_rate)
+                if self.ticked.wait(timeout=2.0 / self.control_rate):
+                    with self.update_ready:
+                        self.update_ready.wait_for(lambda: self.closed,
+                                                   timeout=0.5 / self.control_rate)
                 if self.closed:
                     return
             self._load_update(update)
@@ -301,6 +326,9 @@ class PolicyLoop:
             self._control_step()
         finally:
             self.ticked.set()
+        work, self.after_step = self.after_step, None
+        if work is not None:
+            work()
 
     def _control_step(self):
         latest = self.latest

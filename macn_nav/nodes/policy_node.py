@@ -58,8 +58,9 @@ class PolicyNode(Node):
         self.get_logger().info(f'policy ready: {self.loop.describe()}')
 
     def publish_health(self):
-        """Report the loop's health on ``/diagnostics``."""
-        publish_status(self, self.diagnostics, self.loop.health())
+        """Report the loop's health on ``/diagnostics``, after the next command."""
+        self.loop.after_next_step(
+            lambda: publish_status(self, self.diagnostics, self.loop.health()))
 
     def on_shutdown(self):
         """Stop the robot: a zero command, waited for by reliable subscribers (up to 0.5 s)."""
