@@ -207,25 +207,32 @@ def test_diagnostics_say_where_a_scans_time_goes(policy, ros_node):
     assert all(values[f'{stage}_ms_max'] >= values[f'{stage}_ms_p50'] for stage in STAGES)
 
 
-def test_the_health_report_waits_for_the_command_of_the_next_control_step(
+def test_the_health_report_waits_for_the_quiet_slot_between_two_control_steps(
         checkpoint, ros_node):
-    # The loop on a node of this process, its timer not spun: the steps are called here.
+    # The loop on a node of this process, its timer not spun: its expiries are called here.
     node = ros_node.node
     weights = load_weights(checkpoint)
     loop = PolicyLoop(node, weights, declare_policy_parameters(node, weights))
     reports = []  # the commands published when each report ran
     try:
         loop.start()
-        loop.after_next_step(lambda: reports.append(('first', loop.steps_this_second)))
-        loop.after_next_step(lambda: reports.append(('newest', loop.steps_this_second)))
-        assert reports == []
-        loop.on_control_step()  # no scan: the watchdog's zero command, then the report
-        loop.on_control_step()
-        assert reports == [('newest', 1)]
-        loop.after_next_step(lambda: reports.append(('pending', loop.steps_this_second)))
-        loop.halt()  # no step follows: a request now runs at once, the pending one never
-        loop.after_next_step(lambda: reports.append(('halted', loop.steps_this_second)))
+        assert loop.timer.timer_period_ns == int(0.5e9 / loop.control_rate)
+        loop.between_steps(lambda: reports.append(('first', loop.steps_this_second)))
+        loop.between_steps(lambda: reports.append(('newest', loop.steps_this_second)))
+        loop.on_timer()  # a control step (no scan: the watchdog's zero command)
+        assert reports == [] and loop.steps_this_second == 1
+        loop.on_timer()  # the quiet slot: the newest report, no command
+        assert reports == [('newest', 1)] and loop.steps_this_second == 1
+        loop.on_timer()
+        loop.on_timer()
+        assert reports == [('newest', 1)] and loop.steps_this_second == 2
+        loop.between_steps(lambda: reports.append(('pending', loop.steps_this_second)))
+        loop.halt()  # no slot to come: a request now runs at once, the pending one never
+        loop.between_steps(lambda: reports.append(('halted', loop.steps_this_second)))
         assert reports == [('newest', 1), ('halted', 2)]
+        loop.start()  # the first expiry of a restarted timer is a step again
+        loop.on_timer()
+        assert reports == [('newest', 1), ('halted', 2)] and loop.steps_this_second == 3
     finally:
         loop.close()
 

@@ -124,11 +124,11 @@ class ManagedPolicyNode(LifecycleNode):
             self.loop.halt()
 
     def publish_health(self):
-        """Report the state on /diagnostics; while the loop drives, after its next command."""
+        """Report the state on /diagnostics; while the loop drives, between two steps."""
         if self.loop is None:
             self.report_health()
         else:
-            self.loop.after_next_step(self.report_health)
+            self.loop.between_steps(self.report_health)
 
     def report_health(self):
         """Report the lifecycle state (and, while active, the loop's health) on /diagnostics."""

@@ -8,19 +8,22 @@ between :meth:`PolicyLoop.start` and :meth:`PolicyLoop.halt`, the control timer.
 :meth:`PolicyLoop.close` releases all of it. The decisions themselves are
 :class:`macn_nav.control.Controller`'s.
 
+The control timer runs at twice the control rate and its expiries alternate between a control
+step and a quiet slot half a period after it, phase-locked to the steps (a rate change restarts
+both). The quiet slot is where work beside the loop goes: the node's 1 Hz health report
+(:meth:`PolicyLoop.between_steps`; on its own timer, started with the control timer, it ran just
+before every tenth command) and the start of a deferred weights load.
+
 In ``control_mode: timer`` each valid scan's step is taken as it arrives
 (:meth:`Controller.prepare`) and the tick commits the newest scan's step and publishes it: the
 tick's work, and so the command's period, does not depend on whether a scan came since the last
 tick (with a lidar at the control rate, the scans and the ticks otherwise interleave by chance).
 
 The loader loads a rollback (``when: now``) at once, and an update for the next episode only
-while the loop holds the robot stopped (an episode ended, the watchdog, halted), starting half a
-period after a control step: the load's CPU then never competes with a period that drives, nor
-with the delivery of the last command or the next one, and the update still drives the next
-episode (one offered before the episode's first decision drives it, :meth:`Controller.offer`).
-
-The node's other periodic work (the 1 Hz health report) runs through
-:meth:`PolicyLoop.after_next_step`, right after a command rather than just before one.
+while the loop holds the robot stopped (an episode ended, the watchdog, halted), starting in a
+quiet slot: the load's CPU then never competes with a period that drives, nor with a command
+going out, and the update still drives the next episode (one offered before the episode's
+first decision drives it, :meth:`Controller.offer`).
 """
 
 import math
@@ -85,8 +88,9 @@ class PolicyLoop:
         self.newest_update = None
         self.closed = False
         self.update_ready = threading.Condition()
-        self.ticked = threading.Event()  # set as each control step ends
-        self.after_step = None  # what after_next_step deferred to the end of the next step
+        self.quiet = threading.Event()  # set at each quiet slot, half a period after a step
+        self.quiet_work = None  # what between_steps left for the next quiet slot
+        self.step_next = True  # whether the timer's next expiry is a control step
         self.loader = threading.Thread(target=self._load_updates, daemon=True)
         self.loader.start()
         self.timer = None
@@ -119,29 +123,30 @@ class PolicyLoop:
     def start(self):
         """Start the control timer: from now on the loop drives (or stops) the robot."""
         if self.timer is None:
-            self.timer = self.node.create_timer(1.0 / self.control_rate, self.on_control_step)
+            self.step_next = True
+            self.timer = self.node.create_timer(0.5 / self.control_rate, self.on_timer)
 
     def halt(self):
         """Stop the control timer and the robot: one zero command, waited for (0.5 s)."""
         if self.timer is not None:
             self.node.destroy_timer(self.timer)
             self.timer = None
-        self.after_step = None  # with no step to follow, the next request runs at once
+        self.quiet_work = None  # with no slot to come, the next request runs at once
         self.stop_robot()
         self.standstill_changed()
 
-    def after_next_step(self, work):
+    def between_steps(self, work):
         """
-        Run ``work()`` right after the next control step, or now while the timer is stopped.
+        Run ``work()`` in the next quiet slot, half a period after a step; now if none comes.
 
-        For the node's own periodic work, on the executor's thread: the 1 Hz health report's
-        timer, started with the control timer, expires with every tenth control step and ran
-        first, so every tenth command was ~1.5 ms late (the idle jitter p99; BENCHMARKS.md,
-        "Control loop over DDS"). After a command nothing is due for a period. The newest
-        request replaces one not run yet.
+        For the node's own periodic work, on the executor's thread. On a timer of its own,
+        started with the control timer, the 1 Hz health report ran just before every tenth
+        command (~1.5 ms late: the idle jitter p99; BENCHMARKS.md, "Control loop over DDS"),
+        and right after a command it delayed the command's delivery to a driver on the same
+        core. The newest request replaces one not run yet.
         """
         if self.active:
-            self.after_step = work
+            self.quiet_work = work
         else:
             work()
 
@@ -197,7 +202,8 @@ class PolicyLoop:
         if 'control_rate' in changes:
             self.control_rate = changes['control_rate']
             if self.timer is not None:
-                self.timer.timer_period_ns = int(1e9 / self.control_rate)
+                self.timer.timer_period_ns = int(0.5e9 / self.control_rate)
+                self.step_next = True
                 self.timer.reset()
         return SetParametersResult(successful=True)
 
@@ -293,16 +299,13 @@ class PolicyLoop:
                     return
                 update, self.newest_update = self.newest_update, None
             if update.when != 'now':
-                # Start half a period after a control step, so that the load holds neither the
-                # core nor the GIL while a driver on this core takes the last command or the
-                # loop makes the next (a stopped robot's zero commands keep their rate too;
-                # started at once after the step, a load made that command's arrival ~2 ms
-                # late). Not waiting longer than two periods for a loop without a timer.
-                self.ticked.clear()
-                if self.ticked.wait(timeout=2.0 / self.control_rate):
-                    with self.update_ready:
-                        self.update_ready.wait_for(lambda: self.closed,
-                                                   timeout=0.5 / self.control_rate)
+                # Start in a quiet slot, so that the load holds neither the core nor the GIL
+                # while a command goes out (a stopped robot's zero commands keep their rate
+                # too; started as a step ended, a load made that command's arrival at a driver
+                # on this core ~2 ms late). Not waiting longer than two periods for a loop
+                # without a timer (inactive).
+                self.quiet.clear()
+                self.quiet.wait(timeout=2.0 / self.control_rate)
                 if self.closed:
                     return
             self._load_update(update)
@@ -321,16 +324,18 @@ class PolicyLoop:
         self.node.get_logger().info(f'weights {weights.version} ({update.reason}) accepted, '
                                     f'swap {update.when.replace("_", " ")}')
 
-    def on_control_step(self):
-        try:
-            self._control_step()
-        finally:
-            self.ticked.set()
-        work, self.after_step = self.after_step, None
+    def on_timer(self):
+        step, self.step_next = self.step_next, not self.step_next
+        if step:
+            self.control_step()
+            return
+        self.quiet.set()
+        work, self.quiet_work = self.quiet_work, None
         if work is not None:
             work()
 
-    def _control_step(self):
+    def control_step(self):
+        """Publish the period's command: the newest scan's decision, held, or a stop."""
         latest = self.latest
         if self.stopped_reason is not None:
             self.publish_command(Twist(), None)

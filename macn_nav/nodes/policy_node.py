@@ -58,8 +58,8 @@ class PolicyNode(Node):
         self.get_logger().info(f'policy ready: {self.loop.describe()}')
 
     def publish_health(self):
-        """Report the loop's health on ``/diagnostics``, after the next command."""
-        self.loop.after_next_step(
+        """Report the loop's health on ``/diagnostics``, between two control steps."""
+        self.loop.between_steps(
             lambda: publish_status(self, self.diagnostics, self.loop.health()))
 
     def on_shutdown(self):
