@@ -265,6 +265,12 @@ def measure_jitter(probe, spec, periods, rng, episodes):
             stop - last_scan, after_scan)
 
 
+def major_faults(pid) -> int:
+    """Process ``pid``'s major page faults so far (``majflt``, proc(5))."""
+    with open(f'/proc/{pid}/stat') as stat:
+        return int(stat.read().rsplit(')', 1)[1].split()[9])
+
+
 def start_learning(domain, checkpoint, episodes, steps, directory, rng, core=None, idle=False,
                    scans=True):
     """
@@ -365,6 +371,9 @@ def run_modes(domain, args, spec, rng, work, results):
         results[f'policy_cpus_{mode}'] = sorted(os.sched_getaffinity(policy.process.pid))
         policy_class = os.sched_getscheduler(policy.process.pid)
         results[f'policy_sched_{mode}'] = SCHEDULERS.get(policy_class, policy_class)
+        if args.policy_fifo:  # it locks its memory (placement.lock_memory) or says why not
+            results[f'policy_memory_{mode}'] = policy.wait_for_line(
+                r'memory (locked|not locked \([^)]*\))', timeout=30.0).group(0)
         probe = RosNode(domain, name=f'latency_probe_{mode}')
         learner = None
         try:
@@ -378,8 +387,12 @@ def run_modes(domain, args, spec, rng, work, results):
                     results['learner_cpus'] = sorted(
                         os.sched_getaffinity(learner.process.pid))
                 loaded = policy.log().count(') accepted')
+                faults = major_faults(policy.process.pid)
                 with cpu_hog(args.learner_core if phase == '_hog' else None):
                     measure(probe, spec, args, rng, mode, phase, results)
+                # Page faults that read the disk (reclaimed pages), each a stall of the loop.
+                results[f'policy_major_faults_{mode}{phase}'] = (
+                    major_faults(policy.process.pid) - faults)
                 # Weights updates loaded (and verified) in this phase.
                 loaded = policy.log().count(') accepted') - loaded
                 results[f'weights_loaded_{mode}{phase}'] = loaded

@@ -3,9 +3,12 @@ Where and how a node's process runs: its CPUs (``taskset``) and its scheduling c
 
 Both wrap a command line and exec it, so the process keeps the pid it was started with and every
 thread it creates inherits the placement. ``macn_robot`` (``control_cpus``, ``learner_cpus``,
-``control_priority``) and ``bench/control_latency.py`` place their nodes with these.
+``control_priority``) and ``bench/control_latency.py`` place their nodes with these. A process
+started real-time locks its memory once it is built (:func:`lock_memory`, from
+:mod:`macn_nav.nodes.runner`).
 """
 
+import ctypes
 import os
 from pathlib import Path
 import re
@@ -149,3 +152,36 @@ def real_time_refusal(priority: int) -> str:
     return (f'priority {priority} refused ({trial.stderr.strip()}): it needs CAP_SYS_NICE or an '
             f'rtprio limit of at least {priority} (this process has {limit}: set rtprio in '
             '/etc/security/limits.conf, log in again) and, in a container, a real-time budget')
+
+
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+"""``mlockall(2)`` flags (Linux values; Python's ``os`` has no ``mlockall``)."""
+
+
+def lock_memory() -> Optional[Tuple[bool, str]]:
+    """
+    Keep this process's pages in RAM if it runs real-time: (whether they are locked, and why).
+
+    A real-time thread that touches a page the kernel has reclaimed waits for the disk: a
+    major page fault. Proactive reclaim (DAMON's ``pageout`` on this machine: any page not
+    touched for 60 s) or swap take the pages of code a loop runs rarely, and a weights load,
+    the first decision to a new subscriber or a thread holding the GIL then pays for it
+    (measured: 21 major faults and a tick 10 ms late right after the policy's file-backed
+    pages were paged out; none with the lock; BENCHMARKS.md, "Control loop over DDS").
+    Pages are locked as they are touched (``MCL_ONFAULT``: the 1.2 GB of mappings are not
+    read in), new mappings too where ``RLIMIT_MEMLOCK`` is unlimited or the process is root
+    (under a finite limit, a locked future mapping past it would fail to map). None when the
+    process does not run real-time.
+    """
+    if os.sched_getscheduler(0) not in (os.SCHED_FIFO, os.SCHED_RR):
+        return None
+    unlimited = resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY
+    future = unlimited or os.geteuid() == 0
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_ONFAULT | (MCL_FUTURE if future else 0)) != 0:
+        error = os.strerror(ctypes.get_errno())
+        return False, (f'memory not locked ({error}): pages of this real-time process can be '
+                       'reclaimed and cost a disk read when touched; it needs CAP_IPC_LOCK or '
+                       'a memlock limit above its mappings (memlock in limits.conf)')
+    return True, ('memory locked as it is touched' +
+                  ('' if future else ', not new mappings (RLIMIT_MEMLOCK is finite)'))

@@ -119,6 +119,43 @@ def test_a_real_time_policy_keeps_fast_dds_sender_thread_out_of_real_time(tmp_pa
     assert 'fastdds_real_time.xml is in no params folder' in real_time_refusal(10)
 
 
+def locked_in_child(prefix) -> tuple:
+    """Ask a child started through ``prefix`` to :func:`placement.lock_memory`: its say, VmLck."""
+    code = ('import json, sys; from macn_nav.placement import lock_memory; '
+            'print(json.dumps(lock_memory()), flush=True); sys.stdin.read()')
+    child = subprocess.Popen(prefix + [sys.executable, '-c', code], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        outcome = json.loads(child.stdout.readline())
+        return outcome, locked_kb(child.pid)
+    finally:
+        child.stdin.close()
+        assert child.wait(timeout=60) == 0
+
+
+def locked_kb(pid) -> int:
+    """Read the memory process ``pid`` holds locked (VmLck, kB)."""
+    with open(f'/proc/{pid}/status') as status:
+        return next(int(line.split()[1]) for line in status if line.startswith('VmLck'))
+
+
+def test_a_real_time_process_locks_its_memory_or_says_why_not():
+    assert placement.lock_memory() is None  # this process is not real-time: nothing to do
+    assert locked_in_child([]) == (None, 0)
+    if real_time_refusal(10) != '':
+        pytest.skip('a child of this process may not run real-time here')
+    (locked, reason), locked_kb = locked_in_child(['chrt', '--fifo', '10'])
+    assert locked == (locked_kb > 0), (reason, locked_kb)
+    assert reason.startswith('memory locked' if locked else 'memory not locked (')
+    # Without CAP_IPC_LOCK (setpriv, util-linux) and under a 64 kB limit it cannot lock.
+    (locked, reason), locked_kb = locked_in_child(
+        ['setpriv', '--bounding-set', '-ipc_lock', 'prlimit', '--memlock=65536', 'chrt',
+         '--fifo', '10'])
+    assert (locked, locked_kb) == (False, 0)
+    assert reason.startswith('memory not locked (Cannot allocate memory)'), reason
+    assert 'CAP_IPC_LOCK or a memlock limit' in reason
+
+
 @pytest.mark.parametrize('text, reason', [
     ('policy_node: {ros__parameters: {}}\n', 'no macn_robot: ros__parameters'),
     ('macn_robot: {ros__parameters: {learnr: true}}\n', "unknown macn_robot keys ['learnr']"),
@@ -297,6 +334,11 @@ def test_control_cpus_pin_every_thread_of_the_policy(launch, ros_node, tmp_path)
                 and name.startswith('dds.asyn.')], threads(policy)
         assert os.sched_getparam(policy).sched_priority == priority
         assert set(thread_classes(checker)) == {os.SCHED_OTHER}
+        # The real-time process locks its memory (or says why not); the other does not try.
+        assert ros_node.spin_until(lambda: 'memory locked' in log.read_text() or
+                                   'memory not locked (' in log.read_text(), timeout=30.0)
+        assert ('memory locked' in log.read_text()) == (locked_kb(policy) > 0), log.read_text()
+        assert locked_kb(checker) == 0
     assert bringup.stop(signal.SIGINT, timeout=60.0) == 0, bringup.log()
 
 

@@ -10,7 +10,9 @@ A lifecycle node names its hook ``on_exit``: ``on_shutdown`` is its shutdown tra
 Once the node is built, everything made so far (torch, numpy, rclpy, the weights: ~180,000
 objects) is frozen out of the garbage collector (``gc.freeze``): a full collection otherwise
 walks all of them, 45-50 ms holding the GIL on an idle core here and longer beside a learner,
-and the control timer waits that long (BENCHMARKS.md, "Control loop over DDS").
+and the control timer waits that long (BENCHMARKS.md, "Control loop over DDS"). A node started
+real-time (``macn_robot``'s ``control_priority``) then locks its memory
+(:func:`macn_nav.placement.lock_memory`): a reclaimed page costs its loop a disk read.
 
 The policy nodes spin on rclpy's ``EventsExecutor`` (``rclpy.experimental``: C++ event queues
 instead of a wait set rebuilt in Python at every wake-up), which takes ~1 ms off each scan's
@@ -29,6 +31,7 @@ import signal
 import sys
 
 from macn_nav.params_files import params_dirs
+from macn_nav.placement import lock_memory
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -186,6 +189,11 @@ def spin_node(node_factory, args=None, name=None, section=None, events=False) ->
             gc.freeze()
             node.get_logger().info(f'{gc.get_freeze_count()} start-up objects frozen out of the '
                                    'garbage collector')
+            locking = lock_memory()  # None: not real-time
+            if locking is not None and locking[0]:
+                node.get_logger().info(locking[1])
+            elif locking is not None:
+                node.get_logger().warn(locking[1])
             spin_until_stopped(node, stop, events=events)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
