@@ -146,10 +146,12 @@ def cpu_hog(core):
             hog.wait()
 
 
-def start_policy(domain, checkpoint, mode, core=None, fifo=0):
+def start_policy(domain, checkpoint, mode, core=None, fifo=0, prefix=()):
+    """Start ``policy_node`` in ``control_mode`` ``mode``, pinned and real-time as asked."""
     from macn_nav.placement import real_time
-    argv = on_core(core, real_time(fifo, [sys.executable, '-m', 'macn_nav.nodes.policy_node',
-                                          '--ros-args', '-p', f'control_mode:={mode}']))
+    argv = on_core(core, real_time(fifo, [*prefix, sys.executable, '-m',
+                                          'macn_nav.nodes.policy_node', '--ros-args',
+                                          '-p', f'control_mode:={mode}']))
     if checkpoint:
         argv += ['-p', f'checkpoint:={checkpoint}']
     node = NodeProcess(argv, domain, name=f'policy_node ({mode})')
