@@ -209,30 +209,38 @@ def test_diagnostics_say_where_a_scans_time_goes(policy, ros_node):
 
 def test_the_health_report_waits_for_the_quiet_slot_between_two_control_steps(
         checkpoint, ros_node):
-    # The loop on a node of this process, its timer not spun: its expiries are called here.
+    # The loop on a node of this process, its timer not spun: its expiries are called here,
+    # a step made due by its time (as the timer's clock would) or not, a quiet slot.
     node = ros_node.node
     weights = load_weights(checkpoint)
     loop = PolicyLoop(node, weights, declare_policy_parameters(node, weights))
     reports = []  # the commands published when each report ran
+
+    def expire(step_due):
+        if step_due:
+            loop.next_step = loop.now()
+        loop.on_timer()
     try:
         loop.start()
         assert loop.timer.timer_period_ns == int(0.5e9 / loop.control_rate)
         loop.between_steps(lambda: reports.append(('first', loop.steps_this_second)))
         loop.between_steps(lambda: reports.append(('newest', loop.steps_this_second)))
-        loop.on_timer()  # a control step (no scan: the watchdog's zero command)
+        expire(step_due=True)  # a control step (no scan: the watchdog's zero command)
         assert reports == [] and loop.steps_this_second == 1
-        loop.on_timer()  # the quiet slot: the newest report, no command
+        expire(step_due=False)  # the quiet slot: the newest report, no command
         assert reports == [('newest', 1)] and loop.steps_this_second == 1
-        loop.on_timer()
-        loop.on_timer()
+        expire(step_due=False)  # a step not yet due: another slot, nothing to do
+        assert reports == [('newest', 1)] and loop.steps_this_second == 1
+        # Sim time: every expiry a step; what waits for a slot follows the second command.
+        loop.between_steps(lambda: reports.append(('sim', loop.steps_this_second)))
+        expire(step_due=True)
         assert reports == [('newest', 1)] and loop.steps_this_second == 2
+        expire(step_due=True)
+        assert reports == [('newest', 1), ('sim', 3)] and loop.steps_this_second == 3
         loop.between_steps(lambda: reports.append(('pending', loop.steps_this_second)))
         loop.halt()  # no slot to come: a request now runs at once, the pending one never
         loop.between_steps(lambda: reports.append(('halted', loop.steps_this_second)))
-        assert reports == [('newest', 1), ('halted', 2)]
-        loop.start()  # the first expiry of a restarted timer is a step again
-        loop.on_timer()
-        assert reports == [('newest', 1), ('halted', 2)] and loop.steps_this_second == 3
+        assert reports == [('newest', 1), ('sim', 3), ('halted', 3)]
     finally:
         loop.close()
 

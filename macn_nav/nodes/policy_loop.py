@@ -10,9 +10,10 @@ between :meth:`PolicyLoop.start` and :meth:`PolicyLoop.halt`, the control timer.
 
 The control timer runs at twice the control rate and its expiries alternate between a control
 step and a quiet slot half a period after it, phase-locked to the steps (a rate change restarts
-both). The quiet slot is where work beside the loop goes: the node's 1 Hz health report
-(:meth:`PolicyLoop.between_steps`; on its own timer, started with the control timer, it ran just
-before every tenth command) and the start of a deferred weights load.
+both; under sim time, where ``/clock`` advances a period at once, every expiry is a step and the
+slot's work follows it). The quiet slot is where work beside the loop goes: the node's 1 Hz
+health report (:meth:`PolicyLoop.between_steps`; on its own timer, started with the control
+timer, it ran just before every tenth command) and the start of a deferred weights load.
 
 In ``control_mode: timer`` each valid scan's step is taken as it arrives
 (:meth:`Controller.prepare`) and the tick commits the newest scan's step and publishes it: the
@@ -90,7 +91,8 @@ class PolicyLoop:
         self.update_ready = threading.Condition()
         self.quiet = threading.Event()  # set at each quiet slot, half a period after a step
         self.quiet_work = None  # what between_steps left for the next quiet slot
-        self.step_next = True  # whether the timer's next expiry is a control step
+        self.next_step = 0.0  # when (ROS time, s) the next control step is due
+        self.slot_missed = False  # whether the last expiry was a step, with no slot after it
         self.loader = threading.Thread(target=self._load_updates, daemon=True)
         self.loader.start()
         self.timer = None
@@ -123,8 +125,8 @@ class PolicyLoop:
     def start(self):
         """Start the control timer: from now on the loop drives (or stops) the robot."""
         if self.timer is None:
-            self.step_next = True
             self.timer = self.node.create_timer(0.5 / self.control_rate, self.on_timer)
+            self.next_step, self.slot_missed = self.now() + 0.5 / self.control_rate, False
 
     def halt(self):
         """Stop the control timer and the robot: one zero command, waited for (0.5 s)."""
@@ -203,8 +205,8 @@ class PolicyLoop:
             self.control_rate = changes['control_rate']
             if self.timer is not None:
                 self.timer.timer_period_ns = int(0.5e9 / self.control_rate)
-                self.step_next = True
                 self.timer.reset()
+                self.next_step = self.now() + 0.5 / self.control_rate
         return SetParametersResult(successful=True)
 
     def now(self) -> float:
@@ -325,10 +327,22 @@ class PolicyLoop:
                                     f'swap {update.when.replace("_", " ")}')
 
     def on_timer(self):
-        step, self.step_next = self.step_next, not self.step_next
-        if step:
-            self.control_step()
+        # A step by the clock, not by counting expiries: under sim time /clock advances a whole
+        # period at once and the timer fires once per advance, each time a step. Due means
+        # within a quarter period, so that a late expiry is still the one it was.
+        now, half = self.now(), 0.5 / self.control_rate
+        if now < self.next_step - 0.5 * half:
+            self.slot_missed = False
+            self.quiet_slot()
             return
+        self.next_step = max(self.next_step + 2 * half, now + half)
+        slot_missed, self.slot_missed = self.slot_missed, True
+        self.control_step()
+        if slot_missed:  # no slot between two steps: its work comes after the command
+            self.quiet_slot()
+
+    def quiet_slot(self):
+        """Start what waits for a quiet slot: a deferred load, the work of between_steps."""
         self.quiet.set()
         work, self.quiet_work = self.quiet_work, None
         if work is not None:
