@@ -5,6 +5,7 @@ import signal
 import sys
 import time
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from macn_nav.control import load_weights
@@ -19,6 +20,7 @@ import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 
@@ -243,6 +245,28 @@ def test_the_health_report_waits_for_the_quiet_slot_between_two_control_steps(
         assert reports == [('newest', 1), ('sim', 3), ('halted', 3)]
     finally:
         loop.close()
+
+
+def test_under_sim_time_each_clock_advance_of_a_period_is_a_control_step(
+        launch, checkpoint, ros_node):
+    # sim_bridge advances /clock a whole period at a time, and the policy's timer (two expiries
+    # a period) then fires once per advance: each must be a step, with its command (no scans
+    # here: the watchdog's zero command). Counting expiries instead made every other one a
+    # quiet slot, commands at half the rate.
+    launch(policy_argv(checkpoint, 'use_sim_time:=true'), name='policy_node',
+           ready_line='policy ready')
+    clock = ros_node.node.create_publisher(Clock, '/clock', 10)
+    commands = []
+    ros_node.node.create_subscription(Twist, 'cmd_vel', lambda m: commands.append(m), 10)
+    assert ros_node.spin_until(lambda: clock.get_subscription_count() > 0, timeout=20.0)
+    stamp_ns = 10 ** 12
+    for advance in range(12):
+        stamp_ns += 10 ** 8  # one 10 Hz period
+        before = len(commands)
+        sec, nanosec = divmod(stamp_ns, 10 ** 9)
+        clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+        assert ros_node.spin_until(lambda: len(commands) > before, timeout=10.0), (
+            f'no command for clock advance {advance}')
 
 
 def test_diagnostics_count_the_readers_and_writers_the_policy_matched(policy, ros_node):
