@@ -233,10 +233,11 @@ def test_the_health_report_waits_for_the_quiet_slot_between_two_control_steps(
         assert reports == [('newest', 1)] and loop.steps_this_second == 1
         expire(step_due=False)  # a step not yet due: another slot, nothing to do
         assert reports == [('newest', 1)] and loop.steps_this_second == 1
+        loop.next_step = loop.now() + 60.0  # as after the clock went back a minute: a step
+        loop.on_timer()
+        assert loop.steps_this_second == 2
         # Sim time: every expiry a step; what waits for a slot follows the second command.
         loop.between_steps(lambda: reports.append(('sim', loop.steps_this_second)))
-        expire(step_due=True)
-        assert reports == [('newest', 1)] and loop.steps_this_second == 2
         expire(step_due=True)
         assert reports == [('newest', 1), ('sim', 3)] and loop.steps_this_second == 3
         loop.between_steps(lambda: reports.append(('pending', loop.steps_this_second)))

@@ -331,6 +331,8 @@ class PolicyLoop:
         # period at once and the timer fires once per advance, each time a step. Due means
         # within a quarter period, so that a late expiry is still the one it was.
         now, half = self.now(), 0.5 / self.control_rate
+        if self.next_step - now > 2 * half:  # the clock went back (a replay's /clock restarted)
+            self.next_step = now
         if now < self.next_step - 0.5 * half:
             self.slot_missed = False
             self.quiet_slot()
