@@ -219,12 +219,13 @@ def test_the_health_report_waits_for_the_quiet_slot_between_two_control_steps(
     reports = []  # the commands published when each report ran
 
     def expire(step_due):
-        if step_due:
-            loop.next_step = loop.now()
+        # Due now, or in most of a period: however slow this machine, the call is a slot.
+        loop.next_step = loop.now() + (0.0 if step_due else 0.9 / loop.control_rate)
         loop.on_timer()
     try:
         loop.start()
         assert loop.timer.timer_period_ns == int(0.5e9 / loop.control_rate)
+        loop.control_rate = 1.0  # (the timer is not spun): a second of margin per call
         loop.between_steps(lambda: reports.append(('first', loop.steps_this_second)))
         loop.between_steps(lambda: reports.append(('newest', loop.steps_this_second)))
         expire(step_due=True)  # a control step (no scan: the watchdog's zero command)
@@ -258,16 +259,28 @@ def test_under_sim_time_each_clock_advance_of_a_period_is_a_control_step(
            ready_line='policy ready')
     clock = ros_node.node.create_publisher(Clock, '/clock', 10)
     commands = []
-    ros_node.node.create_subscription(Twist, 'cmd_vel', lambda m: commands.append(m), 10)
-    assert ros_node.spin_until(lambda: clock.get_subscription_count() > 0, timeout=20.0)
+    command_reader = ros_node.node.create_subscription(
+        Twist, 'cmd_vel', lambda m: commands.append(m), 10)
+    assert ros_node.spin_until(lambda: clock.get_subscription_count() > 0 and
+                               command_reader.get_publisher_count() > 0, timeout=20.0)
     stamp_ns = 10 ** 12
-    for advance in range(12):
+
+    def advance():
+        nonlocal stamp_ns
         stamp_ns += 10 ** 8  # one 10 Hz period
         before = len(commands)
         sec, nanosec = divmod(stamp_ns, 10 ** 9)
-        clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
-        assert ros_node.spin_until(lambda: len(commands) > before, timeout=10.0), (
-            f'no command for clock advance {advance}')
+        # The same time again until its command comes: a repeat does not advance the clock.
+        for _ in range(20):
+            clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+            if ros_node.spin_until(lambda: len(commands) > before, timeout=0.5):
+                return True
+        return False
+    # Until a first command arrives, the policy's writer may not know this reader yet (one
+    # sent before it does is lost): advances until then are not counted.
+    assert any(advance() for _ in range(10)), 'no command for 10 clock advances'
+    for count in range(12):
+        assert advance(), f'no command for clock advance {count} after the first command'
 
 
 def test_diagnostics_count_the_readers_and_writers_the_policy_matched(policy, ros_node):
