@@ -267,6 +267,11 @@ def measure_jitter(probe, spec, periods, rng, episodes):
             stop - last_scan, after_scan)
 
 
+def memory_outcome(policy) -> str:
+    """Read what a real-time ``policy``'s memory lock came to in its log (lock_memory)."""
+    return policy.wait_for_line(r'memory (locked|not locked \([^)]*\))', timeout=30.0).group(0)
+
+
 def major_faults(pid) -> int:
     """Process ``pid``'s major page faults so far (``majflt``, proc(5))."""
     with open(f'/proc/{pid}/stat') as stat:
@@ -374,8 +379,7 @@ def run_modes(domain, args, spec, rng, work, results):
         policy_class = os.sched_getscheduler(policy.process.pid)
         results[f'policy_sched_{mode}'] = SCHEDULERS.get(policy_class, policy_class)
         if args.policy_fifo:  # it locks its memory (placement.lock_memory) or says why not
-            results[f'policy_memory_{mode}'] = policy.wait_for_line(
-                r'memory (locked|not locked \([^)]*\))', timeout=30.0).group(0)
+            results[f'policy_memory_{mode}'] = memory_outcome(policy)
         probe = RosNode(domain, name=f'latency_probe_{mode}')
         learner = None
         try:

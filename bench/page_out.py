@@ -29,8 +29,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from control_latency import (DomainLease, major_faults, percentiles,  # noqa: E402, I100
-                             RosNode, scan_message, start_policy)
+from control_latency import (DomainLease, major_faults, memory_outcome,  # noqa: E402, I100
+                             percentiles, RosNode, scan_message, start_policy)
 
 PIDFD_OPEN, PROCESS_MADVISE, MADV_PAGEOUT = 434, 440, 21
 """x86-64 and arm64 syscall numbers (asm-generic) and the advice, from the kernel's headers."""
@@ -108,8 +108,7 @@ def main():
         return np.abs(np.diff(times) * 1e3 - 100.0)
 
     results = {'benchmark': 'page_out', 'lock_refused': args.no_lock,
-               'policy_memory': policy.wait_for_line(
-                   r'memory (locked|not locked \([^)]*\))', timeout=30.0).group(0)}
+               'policy_memory': memory_outcome(policy)}
     try:
         started = time.perf_counter()
         drive(args.warm_up)

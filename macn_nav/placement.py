@@ -154,6 +154,11 @@ def real_time_refusal(priority: int) -> str:
             '/etc/security/limits.conf, log in again) and, in a container, a real-time budget')
 
 
+def runs_real_time() -> bool:
+    """Whether the calling thread runs in a real-time class (``SCHED_FIFO``, ``SCHED_RR``)."""
+    return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)  # 0: this thread
+
+
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
 """``mlockall(2)`` flags (Linux values; Python's ``os`` has no ``mlockall``)."""
 
@@ -173,7 +178,7 @@ def lock_memory() -> Optional[Tuple[bool, str]]:
     (under a finite limit, a locked future mapping past it would fail to map). None when the
     process does not run real-time.
     """
-    if os.sched_getscheduler(0) not in (os.SCHED_FIFO, os.SCHED_RR):
+    if not runs_real_time():
         return None
     unlimited = resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY
     future = unlimited or os.geteuid() == 0

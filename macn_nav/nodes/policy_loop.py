@@ -46,6 +46,7 @@ from macn_nav.nodes.parameters import reject_non_finite
 from macn_nav.nodes.policy_parameters import checked_action_set, PolicySettings
 from macn_nav.nodes.policy_parameters import RUNTIME_PARAMETERS
 from macn_nav.nodes.qos import command_qos, DECISION_DEPTH, latched_qos
+from macn_nav.placement import runs_real_time
 from macn_nav.scan import ScanError
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -442,7 +443,7 @@ def leave_real_time():
     update held the control core from the drivers beside it for up to 28 ms (BENCHMARKS.md,
     "Control loop over DDS"). Background work runs as an ordinary thread instead.
     """
-    if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):  # 0: this thread
+    if runs_real_time():
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 

@@ -190,10 +190,12 @@ def spin_node(node_factory, args=None, name=None, section=None, events=False) ->
             node.get_logger().info(f'{gc.get_freeze_count()} start-up objects frozen out of the '
                                    'garbage collector')
             locking = lock_memory()  # None: not real-time
-            if locking is not None and locking[0]:
-                node.get_logger().info(locking[1])
-            elif locking is not None:
-                node.get_logger().warn(locking[1])
+            if locking is not None:
+                locked, outcome = locking
+                if locked:
+                    node.get_logger().info(outcome)
+                else:
+                    node.get_logger().warn(outcome)
             spin_until_stopped(node, stop, events=events)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
