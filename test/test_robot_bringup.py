@@ -144,14 +144,14 @@ def test_a_real_time_process_locks_its_memory_or_says_why_not():
     assert locked_in_child([]) == (None, 0)
     if real_time_refusal(10) != '':
         pytest.skip('a child of this process may not run real-time here')
-    (locked, reason), locked_kb = locked_in_child(['chrt', '--fifo', '10'])
-    assert locked == (locked_kb > 0), (reason, locked_kb)
+    (locked, reason), held_kb = locked_in_child(['chrt', '--fifo', '10'])
+    assert locked == (held_kb > 0), (reason, held_kb)
     assert reason.startswith('memory locked' if locked else 'memory not locked (')
     # Without CAP_IPC_LOCK (setpriv, util-linux) and under a 64 kB limit it cannot lock.
-    (locked, reason), locked_kb = locked_in_child(
+    (locked, reason), held_kb = locked_in_child(
         ['setpriv', '--bounding-set', '-ipc_lock', 'prlimit', '--memlock=65536', 'chrt',
          '--fifo', '10'])
-    assert (locked, locked_kb) == (False, 0)
+    assert (locked, held_kb) == (False, 0)
     assert reason.startswith('memory not locked (Cannot allocate memory)'), reason
     assert 'CAP_IPC_LOCK or a memlock limit' in reason
 
