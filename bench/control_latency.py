@@ -43,7 +43,9 @@ Benchmark ``policy_node`` end to end over loopback DDS: scan -> decision latency
     priority ``PRIO`` (``chrt --fifo``; its DDS threads inherit it, Fast DDS's asynchronous
     sender excepted, ``macn_nav.placement.real_time``): woken by a scan or its
     timer, it runs at once instead of waiting for the slice of whatever shares its core
-    (``policy_sched_*`` records the class each mode ran in).
+    (``policy_sched_*`` records the class each mode ran in). So started it talks UDP only (on
+    127.0.0.1 under LOCALHOST; ``bench/peer_joins.py`` says why); a profiles file the
+    environment names (``FASTRTPS_DEFAULT_PROFILES_FILE``) is used as it is instead.
 
 Run: ``AMENT_PREFIX_PATH=$PWD/.venv .venv/bin/python bench/control_latency.py`` (add
 ``--checkpoint PATH``; default: the shipped circuit weights). The last line is one JSON object.

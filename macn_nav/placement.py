@@ -61,8 +61,11 @@ def pinning_refusal(cpus: str) -> str:
     return ''
 
 
-REAL_TIME_PROFILE = 'fastdds_real_time.xml'
-"""The Fast DDS profile (in ``params/``) that :func:`real_time` gives a process it starts."""
+UDP_ONLY_PROFILE = 'fastdds_udp_only.xml'
+"""Fast DDS profile (``params/``) of a :func:`real_time` process: UDP only, any interface."""
+
+LOOPBACK_PROFILE = 'fastdds_loopback_udp.xml'
+"""The same under LOCALHOST discovery: UDP on 127.0.0.1 only, its peers sought there."""
 
 PROFILE_VARIABLES = ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE')
 """Where Fast DDS 3 and 2 (Jazzy's 2.14) read a profiles file of the user's from."""
@@ -79,33 +82,62 @@ def user_profiles_file() -> Optional[Tuple[str, str]]:
     return None
 
 
-def real_time_profile() -> str:
-    """Return the shipped :data:`REAL_TIME_PROFILE`: the source tree's or the installed one."""
+def shipped_profile(name: str = UDP_ONLY_PROFILE) -> str:
+    """Return the shipped profile ``name``: the source tree's or the installed one."""
     for folder in params_dirs():
-        if (folder / REAL_TIME_PROFILE).is_file():
-            return str(folder / REAL_TIME_PROFILE)
-    raise FileNotFoundError(f'{REAL_TIME_PROFILE} is in no params folder of macn_nav')
+        if (folder / name).is_file():
+            return str(folder / name)
+    raise FileNotFoundError(f'{name} is in no params folder of macn_nav')
+
+
+def localhost_discovery() -> bool:
+    """Whether ROS discovery is LOCALHOST (``ROS_AUTOMATIC_DISCOVERY_RANGE``, else Humble's)."""
+    discovery_range = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '')
+    if discovery_range:
+        return discovery_range.upper() == 'LOCALHOST'
+    return os.environ.get('ROS_LOCALHOST_ONLY') == '1'
+
+
+def real_time_environment() -> list:
+    """
+    ``env`` arguments that give a :func:`real_time` process its DDS set-up: UDP only.
+
+    Under LOCALHOST rmw_fastrtps 8.4 adds its shared-memory transport whatever a profile says,
+    so there the process runs ``SYSTEM_DEFAULT`` discovery with :data:`LOOPBACK_PROFILE`, which
+    keeps it on 127.0.0.1 itself; elsewhere the range stays and :data:`UDP_ONLY_PROFILE` applies.
+    """
+    if localhost_discovery():
+        return ['-u', 'ROS_LOCALHOST_ONLY',
+                f'{PROFILE_VARIABLES[1]}={shipped_profile(LOOPBACK_PROFILE)}',
+                'ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT']
+    return [f'{PROFILE_VARIABLES[1]}={shipped_profile(UDP_ONLY_PROFILE)}']
 
 
 def real_time(priority: int, argv: list) -> list:
     """
     ``argv`` run in ``SCHED_FIFO`` at ``priority`` (``chrt``, which execs it); 0: as is.
 
-    Every thread it creates inherits the class, Fast DDS's asynchronous sender too, which waits
-    for a writer's mutex by retrying ``try_lock`` without sleeping (ros2/rmw_fastrtps#666). Held
-    by another thread of the same priority on the same CPU, that mutex is never released: the
-    spinning thread never yields to it and the process livelocks (seen here: a policy pinned to
-    one CPU that never finished starting, its sender at 100 % of the CPU). So the process gets
-    :data:`REAL_TIME_PROFILE`, which starts that thread in ``SCHED_OTHER`` (any real-time thread
-    preempts it), unless the environment names a profiles file of the user's own
-    (:func:`profile_warning`).
+    Its DDS participant gets a shipped profile (:func:`real_time_environment`) unless the
+    environment names a profiles file of the user's own (:func:`profile_warning`), for two
+    faults of Fast DDS 2.14 that a real-time control loop cannot live with:
+
+    - Every thread the process creates inherits the class, Fast DDS's asynchronous sender too,
+      which waits for a writer's mutex by retrying ``try_lock`` without sleeping
+      (ros2/rmw_fastrtps#666). Held by another thread of the same priority on the same CPU, that
+      mutex is never released and the process livelocks (seen here: a policy pinned to one CPU
+      that never finished starting, its sender at 100 % of the CPU). The profiles start that
+      thread in ``SCHED_OTHER``, which any real-time thread preempts.
+    - Over shared memory, opening the port of a peer that has just subscribed to one of the
+      process's topics runs a port health check that can wait a third of a second or more while
+      it blocks the process's sends (eProsima/Fast-DDS#6535): the policy's ``cmd_vel`` stopped for
+      0.3-2.4 s when a node subscribed (``bench/peer_joins.py``). The profiles use UDP only.
     """
     if not priority:
         return argv
     command = ['chrt', '--fifo', str(priority)] + argv
     if user_profiles_file() is not None:
         return command
-    return ['env', f'{PROFILE_VARIABLES[1]}={real_time_profile()}'] + command
+    return ['env', *real_time_environment()] + command
 
 
 def profile_warning() -> str:
@@ -125,7 +157,7 @@ def profile_warning() -> str:
         pass
     return (f'{name}={path} is used as it is and does not set <{SENDER_THREAD_SETTING}>: '
             'a real-time process can livelock in Fast DDS unless that thread is '
-            f'SCHED_OTHER (copy it from {real_time_profile()})')
+            f'SCHED_OTHER (copy it from {shipped_profile()})')
 
 
 def real_time_refusal(priority: int) -> str:
@@ -142,7 +174,7 @@ def real_time_refusal(priority: int) -> str:
     if shutil.which('chrt') is None:
         return 'needs chrt (util-linux), which is not on the PATH'
     try:
-        real_time_profile()
+        real_time_environment()
     except FileNotFoundError as error:
         return f'{error} (reinstall the package)'
     trial = subprocess.run(real_time(priority, ['true']), capture_output=True, text=True)

@@ -4,7 +4,9 @@ DDS traffic in tests stays on loopback.
 A round trip inside a private network namespace sends nothing on its only non-loopback link,
 while the same run with discovery beyond localhost does (the control). The shipped UDP-only Fast
 DDS profile (``params/fastdds_udp_only.xml``) keeps shared memory out of a participant, which
-LOCALHOST discovery always maps (the control for that check).
+LOCALHOST discovery always maps (the control for that check), and what ``placement.real_time``
+gives a real-time process under LOCALHOST (``params/fastdds_loopback_udp.xml`` with
+``SYSTEM_DEFAULT`` discovery) reaches LOCALHOST peers over loopback UDP alone.
 
 The namespace and its veth pair are made by the test and removed afterwards; nothing in it can
 reach another host. Needs root and iproute2, so it skips on a user's unprivileged machine.
@@ -21,6 +23,7 @@ import pytest
 
 NODES = Path(__file__).parent / 'nodes'
 UDP_ONLY_PROFILE = Path(__file__).parents[1] / 'params' / 'fastdds_udp_only.xml'
+LOOPBACK_PROFILE = Path(__file__).parents[1] / 'params' / 'fastdds_loopback_udp.xml'
 
 
 def _ip(*args, namespace=None):
@@ -62,12 +65,12 @@ def _veth_packets(namespace):
     return counts
 
 
-def _round_trip(launch, namespace, discovery_range, env=None):
+def _round_trip(launch, namespace, discovery_range, env=None, peer_env=None):
     """Start a scan publisher and a listener in ``namespace``; returns the publisher process."""
     inside = ['ip', 'netns', 'exec', namespace, sys.executable]
     env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': discovery_range, **(env or {})}
     peer = launch(inside + [NODES / 'scan_twist_peer.py'], name='peer', ready_line='peer ready',
-                  env=env)
+                  env={**env, **(peer_env or {})})
     listener = launch(inside + [NODES / 'scan_listener.py', '3'], name='listener', env=env)
     listener.wait_for_line(r'scan received 3 beams=100', timeout=30.0)
     return peer
@@ -102,3 +105,15 @@ def test_control_localhost_discovery_maps_shared_memory(launch, namespace):
     peer = _round_trip(launch, namespace, 'LOCALHOST',
                        env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(UDP_ONLY_PROFILE)})
     assert _shared_memory_segments(peer)
+
+
+def test_a_real_time_process_reaches_localhost_peers_over_loopback_udp_alone(launch, namespace):
+    # The publisher as placement.real_time starts the policy under LOCALHOST, the listener a
+    # LOCALHOST node: no send of the control loop can wait on a shared-memory port
+    # (eProsima/Fast-DDS#6535), and nothing leaves loopback.
+    before = _veth_packets(namespace)
+    peer = _round_trip(launch, namespace, 'LOCALHOST',
+                       peer_env={'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+                                 'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOOPBACK_PROFILE)})
+    assert _veth_packets(namespace) == before
+    assert _shared_memory_segments(peer) == set()

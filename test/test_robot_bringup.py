@@ -36,7 +36,8 @@ import yaml
 from ros_harness import policy_values, REPO_ROOT, start_episode  # noqa: I100 - test helper module
 
 ROBOT = [sys.executable, '-m', 'macn_nav.cli.robot']
-PROFILE = REPO_ROOT / 'params' / 'fastdds_real_time.xml'
+UDP_ONLY = REPO_ROOT / 'params' / 'fastdds_udp_only.xml'
+LOOPBACK = REPO_ROOT / 'params' / 'fastdds_loopback_udp.xml'
 # Above macn_robot's own stop (10 s per node, then SIGKILL): at teardown it ends its nodes itself.
 ROBOT_STOP_S = 45.0
 BASE = {'scan': '/base/scan', 'cmd_vel': '/base/cmd_vel', 'odom': '/base/odom'}
@@ -68,7 +69,7 @@ def test_the_shipped_yaml_starts_the_policy_and_the_goal_checker():
     assert not any('checkpoint:=' in arg for arg in commands['policy_node'])
 
 
-def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
+def test_every_option_of_the_yaml_reaches_the_commands(tmp_path, monkeypatch):
     last = str(max(os.sched_getaffinity(0)))
     path = write_config(tmp_path / 'robot.yaml', checkpoint='/w/ft.safetensors', managed=True,
                         learner=True, record=str(tmp_path / 'bag'), control_cpus='0',
@@ -80,10 +81,12 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
     assert all(commands[name][0] == sys.executable for name in ('goal_checker', 'recorder'))
     assert 'macn_nav.nodes.managed_policy_node' in commands['policy_node']
     # Refused at load where this process may not take it: its command line alone here.
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     real_time = dict(robot_commands(replace(load_robot_config(path), control_priority=10)))
-    assert real_time['policy_node'][:9] == ['taskset', '-c', '0', 'env',
-                                            f'FASTRTPS_DEFAULT_PROFILES_FILE={PROFILE}',
-                                            'chrt', '--fifo', '10', sys.executable]
+    assert real_time['policy_node'][:12] == [
+        'taskset', '-c', '0', 'env', '-u', 'ROS_LOCALHOST_ONLY',
+        f'FASTRTPS_DEFAULT_PROFILES_FILE={LOOPBACK}',
+        'ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT', 'chrt', '--fifo', '10', sys.executable]
     for name in ('policy_node', 'learner_node'):
         argv = commands[name]
         # After the params file, so that it wins over the node's section.
@@ -96,13 +99,22 @@ def test_every_option_of_the_yaml_reaches_the_commands(tmp_path):
 
 
 def test_a_real_time_policy_keeps_fast_dds_sender_thread_out_of_real_time(tmp_path, monkeypatch):
-    shipped = PROFILE.read_text()
-    assert '<builtin_controllers_sender_thread>' in shipped
-    assert '<scheduling_policy>0</scheduling_policy>' in shipped  # SCHED_OTHER
+    for profile in (UDP_ONLY, LOOPBACK):  # and shared memory out (test_dds_loopback_only.py)
+        shipped = profile.read_text()
+        assert '<builtin_controllers_sender_thread>' in shipped
+        assert '<scheduling_policy>0</scheduling_policy>' in shipped  # SCHED_OTHER
+        assert '<useBuiltinTransports>false</useBuiltinTransports>' in shipped
     monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE', raising=False)
     monkeypatch.delenv('FASTDDS_DEFAULT_PROFILES_FILE', raising=False)
     assert real_time(0, ['node']) == ['node']
     assert profile_warning() == ''
+    # Off LOCALHOST the range stays as it is; Humble's ROS_LOCALHOST_ONLY means LOCALHOST.
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
+    assert real_time(10, ['node']) == ['env', f'FASTRTPS_DEFAULT_PROFILES_FILE={UDP_ONLY}',
+                                       'chrt', '--fifo', '10', 'node']
+    monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    monkeypatch.setenv('ROS_LOCALHOST_ONLY', '1')
+    assert f'FASTRTPS_DEFAULT_PROFILES_FILE={LOOPBACK}' in real_time(10, ['node'])
     # A profiles file of the user's own is kept; one that does not place the thread is warned of.
     own = tmp_path / 'own.xml'
     own.write_text('<profiles/>\n')
@@ -110,13 +122,12 @@ def test_a_real_time_policy_keeps_fast_dds_sender_thread_out_of_real_time(tmp_pa
     assert real_time(10, ['node']) == ['chrt', '--fifo', '10', 'node']
     warning = profile_warning()
     assert f'FASTDDS_DEFAULT_PROFILES_FILE={own} is used as it is' in warning
-    assert str(PROFILE) in warning
-    udp_only = PROFILE.parent / 'fastdds_udp_only.xml'
-    monkeypatch.setenv('FASTDDS_DEFAULT_PROFILES_FILE', str(udp_only))
+    assert str(UDP_ONLY) in warning
+    monkeypatch.setenv('FASTDDS_DEFAULT_PROFILES_FILE', str(UDP_ONLY))
     assert profile_warning() == ''
     # An install without the shipped profile is refused at load, before any chrt.
     monkeypatch.setattr(placement, 'params_dirs', lambda: [])
-    assert 'fastdds_real_time.xml is in no params folder' in real_time_refusal(10)
+    assert 'is in no params folder of macn_nav' in real_time_refusal(10)
 
 
 def locked_in_child(prefix) -> tuple:
