@@ -130,7 +130,7 @@ def real_time(priority: int, argv: list) -> list:
     - Over shared memory, opening the port of a peer that has just subscribed to one of the
       process's topics runs a port health check that can wait a third of a second or more while
       it blocks the process's sends (eProsima/Fast-DDS#6535): the policy's ``cmd_vel`` stopped for
-      0.3-2.4 s when a node subscribed (``bench/peer_joins.py``). The profiles use UDP only.
+      0.34-0.44 s when a node subscribed (``bench/peer_joins.py``). The profiles use UDP only.
     """
     if not priority:
         return argv

@@ -9,7 +9,7 @@
   Why no shared memory: opening the port of a peer that has just subscribed to one of the
   process's topics runs Fast DDS 2.14's port health check, which can wait a third of a second or
   more while it blocks the process's sends (eProsima/Fast-DDS#6535): the control loop stopped
-  for 0.3-2.4 s when a new node subscribed (bench/peer_joins.py). Over UDP no send waits.
+  for 0.34-0.44 s in 21 of 30 late subscriptions (bench/peer_joins.py). Over UDP no send waits.
   Why the sender thread is SCHED_OTHER: every thread of a process started under chrt is
   real-time, Fast DDS's asynchronous sender too, which waits for a writer's mutex by retrying
   try_lock without sleeping (ros2/rmw_fastrtps#666); beside a real-time thread of the same
