@@ -269,6 +269,17 @@ def measure_jitter(probe, spec, periods, rng, episodes):
             stop - last_scan, after_scan)
 
 
+def drive_scans(probe, publisher, spec, rng, seconds):
+    """Publish a scan every 100 ms on ``publisher`` and spin ``probe``, for ``seconds``."""
+    end = next_scan = time.perf_counter()
+    end += seconds
+    while time.perf_counter() < end:
+        if time.perf_counter() >= next_scan:
+            publisher.publish(scan_message(spec, time.time_ns(), rng))
+            next_scan += 0.1
+        probe.executor.spin_once(timeout_sec=0.002)
+
+
 def memory_outcome(policy) -> str:
     """Read what a real-time ``policy``'s memory lock came to in its log (lock_memory)."""
     return policy.wait_for_line(r'memory (locked|not locked \([^)]*\))', timeout=30.0).group(0)

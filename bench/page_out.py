@@ -29,8 +29,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from control_latency import (DomainLease, major_faults, memory_outcome,  # noqa: E402, I100
-                             percentiles, RosNode, scan_message, start_policy)
+from control_latency import (DomainLease, drive_scans, major_faults,  # noqa: E402, I100
+                             memory_outcome, percentiles, RosNode, start_policy)
 
 PIDFD_OPEN, PROCESS_MADVISE, MADV_PAGEOUT = 434, 440, 21
 """x86-64 and arm64 syscall numbers (asm-generic) and the advice, from the kernel's headers."""
@@ -95,13 +95,7 @@ def main():
     scans = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
 
     def drive(seconds):
-        end = next_scan = time.perf_counter()
-        end += seconds
-        while time.perf_counter() < end:
-            if time.perf_counter() >= next_scan:
-                scans.publish(scan_message(spec, time.time_ns(), rng))
-                next_scan += 0.1
-            probe.executor.spin_once(timeout_sec=0.002)
+        drive_scans(probe, scans, spec, rng, seconds)
 
     def jitter(start, end):
         times = np.array([at for at in arrivals if start <= at < end])

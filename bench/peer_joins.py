@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import control_latency  # noqa: E402, I100
-from ros_harness import DomainLease, RosNode  # noqa: E402, I100
+from ros_harness import DomainLease, RosNode, shared_memory_files  # noqa: E402, I100
 
 STALLED = 150.0
 """A ``cmd_vel`` period longer than this (ms) counts as a stall (10 Hz: 100 ms nominal)."""
@@ -67,17 +67,6 @@ while time.monotonic() < end:
 """A node that idles, then subscribes to ``argv[2]`` and spins ``argv[3]`` s."""
 
 
-def drive(probe, publish_scan, arrivals, seconds):
-    """Feed scans at 10 Hz and spin the probe for ``seconds``."""
-    end = next_scan = time.perf_counter()
-    end += seconds
-    while time.perf_counter() < end:
-        if time.perf_counter() >= next_scan:
-            publish_scan()
-            next_scan += 0.1
-        probe.executor.spin_once(timeout_sec=0.002)
-
-
 def measure(domain, args, arm, rng, spec):
     """Start the policy of ``arm``, then ``--joins`` joiners one after another; the figures."""
     from geometry_msgs.msg import Twist
@@ -85,25 +74,20 @@ def measure(domain, args, arm, rng, spec):
     from sensor_msgs.msg import LaserScan
     policy = control_latency.start_policy(domain, args.checkpoint, 'timer', args.policy_core,
                                           args.policy_fifo)
-    maps = Path(f'/proc/{policy.process.pid}/maps').read_text().splitlines()
-    shared = sorted({line.split()[-1] for line in maps if '/dev/shm/fastrtps' in line})
+    shared = shared_memory_files(policy.process.pid)
     probe = RosNode(domain, name=f'peer_joins_probe_{arm}')
     arrivals = []
     probe.node.create_subscription(
         Twist, 'cmd_vel', lambda message: arrivals.append(time.perf_counter()), 10)
     scans = probe.node.create_publisher(LaserScan, 'scan', qos_profile_sensor_data)
-
-    def publish_scan():
-        scans.publish(control_latency.scan_message(spec, time.time_ns(), rng))
-
     worst = []
     try:
-        drive(probe, publish_scan, arrivals, 3.0)
+        control_latency.drive_scans(probe, scans, spec, rng, 3.0)
         for _ in range(args.joins):
             first = len(arrivals)
             joiner = subprocess.Popen(control_latency.on_core(args.joiner_core, [
                 sys.executable, '-c', JOINER, str(args.join_delay), args.topic, '2.0']))
-            drive(probe, publish_scan, arrivals, args.join_delay + 3.0)
+            control_latency.drive_scans(probe, scans, spec, rng, args.join_delay + 3.0)
             joiner.wait()
             worst.append(float(np.diff(arrivals[first:]).max() * 1e3))
     finally:

@@ -76,6 +76,12 @@ class DomainLease:
             self._handle = None
 
 
+def shared_memory_files(pid: int) -> set:
+    """Return the Fast DDS shared-memory files (``/dev/shm/fastrtps*``) process ``pid`` maps."""
+    maps = Path(f'/proc/{pid}/maps').read_text().splitlines()
+    return {line.split()[-1] for line in maps if '/dev/shm/fastrtps' in line}
+
+
 def ros_environment(domain_id: int, extra=None) -> dict:
     """Environment for a subprocess: loopback-only discovery in ``domain_id``."""
     env = dict(os.environ)

@@ -19,7 +19,9 @@ import subprocess
 import sys
 import uuid
 
+from macn_nav.placement import PROFILE_VARIABLES, real_time_environment
 import pytest
+from ros_harness import shared_memory_files  # noqa: I100 - test helper module
 
 NODES = Path(__file__).parent / 'nodes'
 UDP_ONLY_PROFILE = Path(__file__).parents[1] / 'params' / 'fastdds_udp_only.xml'
@@ -65,21 +67,21 @@ def _veth_packets(namespace):
     return counts
 
 
-def _round_trip(launch, namespace, discovery_range, env=None, peer_env=None):
-    """Start a scan publisher and a listener in ``namespace``; returns the publisher process."""
-    inside = ['ip', 'netns', 'exec', namespace, sys.executable]
+def _round_trip(launch, namespace, discovery_range, env=None, peer_prefix=()):
+    """Start a scan publisher (through ``peer_prefix``) and a listener in ``namespace``."""
+    inside = ['ip', 'netns', 'exec', namespace]
     env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': discovery_range, **(env or {})}
-    peer = launch(inside + [NODES / 'scan_twist_peer.py'], name='peer', ready_line='peer ready',
-                  env={**env, **(peer_env or {})})
-    listener = launch(inside + [NODES / 'scan_listener.py', '3'], name='listener', env=env)
+    peer = launch(inside + [*peer_prefix, sys.executable, NODES / 'scan_twist_peer.py'],
+                  name='peer', ready_line='peer ready', env=env)
+    listener = launch(inside + [sys.executable, NODES / 'scan_listener.py', '3'],
+                      name='listener', env=env)
     listener.wait_for_line(r'scan received 3 beams=100', timeout=30.0)
     return peer
 
 
 def _shared_memory_segments(process):
     """Fast DDS shared-memory files mapped by a running process (``ip netns exec`` execs it)."""
-    maps = Path(f'/proc/{process.process.pid}/maps').read_text().splitlines()
-    return {line.split()[-1] for line in maps if '/dev/shm/fastrtps' in line}
+    return shared_memory_files(process.process.pid)
 
 
 def test_localhost_discovery_sends_nothing_beyond_loopback(launch, namespace):
@@ -107,13 +109,17 @@ def test_control_localhost_discovery_maps_shared_memory(launch, namespace):
     assert _shared_memory_segments(peer)
 
 
-def test_a_real_time_process_reaches_localhost_peers_over_loopback_udp_alone(launch, namespace):
-    # The publisher as placement.real_time starts the policy under LOCALHOST, the listener a
-    # LOCALHOST node: no send of the control loop can wait on a shared-memory port
-    # (eProsima/Fast-DDS#6535), and nothing leaves loopback.
+def test_a_real_time_process_reaches_localhost_peers_over_loopback_udp_alone(
+        launch, namespace, monkeypatch):
+    # The publisher in the environment placement.real_time gives the policy under LOCALHOST,
+    # the listener a LOCALHOST node: no send of the control loop can wait on a shared-memory
+    # port (eProsima/Fast-DDS#6535), and nothing leaves loopback.
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    for variable in PROFILE_VARIABLES:
+        monkeypatch.delenv(variable, raising=False)
+    prefix = ['env', *real_time_environment()]
+    assert f'FASTRTPS_DEFAULT_PROFILES_FILE={LOOPBACK_PROFILE}' in prefix
     before = _veth_packets(namespace)
-    peer = _round_trip(launch, namespace, 'LOCALHOST',
-                       peer_env={'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
-                                 'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOOPBACK_PROFILE)})
+    peer = _round_trip(launch, namespace, 'LOCALHOST', peer_prefix=prefix)
     assert _veth_packets(namespace) == before
     assert _shared_memory_segments(peer) == set()
