@@ -73,9 +73,12 @@ def main():
     parser.add_argument('--pageouts', type=int, default=10)
     parser.add_argument('--interval', type=float, default=4.0, help='seconds between page-outs')
     parser.add_argument('--warm-up', type=float, default=10.0,
-                        help='seconds of scans before the first page-out (the baseline)')
+                        help='seconds of scans before the first page-out (the baseline, its '
+                             'first half or 2 s left out as the policy settles); >= 1')
     parser.add_argument('--no-lock', action='store_true')
     args = parser.parse_args()
+    if args.warm_up < 1.0:
+        parser.error('--warm-up must be at least 1 s (5 commands at 10 Hz in its second half)')
     from geometry_msgs.msg import Twist
     from macn_nav.scan import ScanSpec
     from rclpy.qos import qos_profile_sensor_data
@@ -106,8 +109,8 @@ def main():
     try:
         started = time.perf_counter()
         drive(args.warm_up)
-        results['period_jitter_ms_before'] = percentiles(jitter(started + 2.0,
-                                                                time.perf_counter()))
+        settled = started + min(2.0, args.warm_up / 2)
+        results['period_jitter_ms_before'] = percentiles(jitter(settled, time.perf_counter()))
         rounds = []
         for _ in range(args.pageouts):
             faults, at = major_faults(policy.process.pid), time.perf_counter()

@@ -246,6 +246,34 @@ def test_success_annealing_scales_the_step_size_by_the_failures_once_the_window_
         replace(settings, success_annealing_from=1.0)
 
 
+def test_reuse_until_success_takes_one_plain_step_per_rollout_while_the_window_reaches_it(
+        tmp_path):
+    preset = yaml.safe_load(TINY_PRESET)
+    preset['a2c']['epochs'] = 2
+    settings = replace(TrainSettings.from_dict(preset), rolling_window=4,
+                       reuse_until_success=0.75)
+    run = TrainingRun(settings, tmp_path / 'reuse', resume=False, command='test')
+
+    def passes_with(outcomes):
+        run.recent = [(goal, 0.0) for goal in outcomes]
+        run._set_reuse()
+        stats = run.trainer.step().update
+        assert stats.applied
+        return stats.reuse_steps or 1  # a plain A2C step reports no reuse steps
+    try:
+        assert passes_with([True, True, True]) == 2  # window not yet full
+        assert passes_with([True, True, False, False]) == 2  # 50 %: below, reused
+        assert passes_with([True, True, True, False]) == 1  # 75 %: reached, one step
+        assert passes_with([True] * 4) == 1
+        assert passes_with([False, True, True, False]) == 2  # a failure gives reuse back
+    finally:
+        run.env.close()
+    assert settings.a2c.epochs == 2  # the preset's own config is left as it was
+    for bad in (0.0, 1.5, True):
+        with pytest.raises(TrainError, match='reuse_until_success'):
+            replace(settings, reuse_until_success=bad)
+
+
 def test_set_overrides_preset_keys_and_refuses_unknown_ones(tmp_path, capsys):
     args = train.build_parser().parse_args(
         ['--world', 'circuit', '--out', str(tmp_path), '--set', 'collision_reward=0',

@@ -11,7 +11,7 @@ begins with the imitation phase (the path teacher labels every state) and goes o
 phase, at ``a2c_phase_learning_rate``.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 import subprocess
 import sys
@@ -155,6 +155,15 @@ class TrainingRun:
         for group in self.trainer.optimizer.param_groups:
             group['lr'] = rate
 
+    def _set_reuse(self):
+        """Give the trainer one pass per rollout while ``reuse_until_success`` is reached."""
+        settings = self.settings
+        threshold = settings.reuse_until_success
+        reached = (threshold is not None and len(self.recent) >= settings.rolling_window
+                   and self.rolling()[0] >= threshold)
+        self.trainer.config = (replace(settings.a2c, epochs=1, minibatches=1) if reached
+                               else settings.a2c)
+
     @property
     def imitating(self) -> bool:
         """Whether the run is still in its imitation episodes."""
@@ -247,6 +256,7 @@ class TrainingRun:
             self.trainer.expert = None
             self.env.demonstration_fraction = 0.0
         self._set_learning_rate()
+        self._set_reuse()
         result = self.trainer.step()
         self.progress.env_steps += self.settings.a2c.rollout_steps * self.settings.num_envs
         self.progress.updates += 1

@@ -136,6 +136,15 @@ class TrainSettings:
     whose extra steps keep moving a policy that already succeeds. None (default): off; else
     in [0, 1)."""
 
+    reuse_until_success: Optional[float] = None
+    """Rolling success rate from which each rollout is used for one plain step again (not in
+    the paper): while the last ``rolling_window`` start-region episodes succeed at this rate or
+    more, the update runs with ``a2c.epochs`` and ``a2c.minibatches`` 1 (the paper's one A2C step
+    per rollout), below it (or before the window is full) as ``a2c`` says. Meant for rollout
+    reuse, which learns sooner but whose single updates can swing a policy that already
+    succeeds (BENCHMARKS.md, ``bench/update_swings.py``), where one pass per rollout does not.
+    None (default): off; else in (0, 1]."""
+
     checkpoint_every: int = 500
     """Write ``last.safetensors`` and the training state every this many episodes."""
 
@@ -177,6 +186,11 @@ class TrainSettings:
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                   or not 0.0 <= value < 1.0):
             raise TrainError(f'success_annealing_from must be null or a number in [0, 1), got '
+                             f'{value!r}')
+        value = self.reuse_until_success
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or not 0.0 < value <= 1.0):
+            raise TrainError(f'reuse_until_success must be null or a number in (0, 1], got '
                              f'{value!r}')
         if self.initialisation not in INITIALISATIONS:
             raise TrainError(f'initialisation must be one of {list(INITIALISATIONS)}, got '
