@@ -150,7 +150,7 @@ class TrainingRun:
                      else self.progress.env_steps / settings.steps)
             rate *= max(1.0 - spent, 0.0)
         threshold = settings.success_annealing_from
-        if threshold is not None and len(self.recent) >= settings.rolling_window:
+        if threshold is not None and self.window_full:
             rate = success_annealed(rate, self.rolling()[0], threshold)
         for group in self.trainer.optimizer.param_groups:
             group['lr'] = rate
@@ -159,8 +159,7 @@ class TrainingRun:
         """Give the trainer one pass per rollout while ``reuse_until_success`` is reached."""
         settings = self.settings
         threshold = settings.reuse_until_success
-        reached = (threshold is not None and len(self.recent) >= settings.rolling_window
-                   and self.rolling()[0] >= threshold)
+        reached = threshold is not None and self.window_full and self.rolling()[0] >= threshold
         self.trainer.config = (replace(settings.a2c, epochs=1, minibatches=1) if reached
                                else settings.a2c)
 
@@ -227,6 +226,11 @@ class TrainingRun:
     def _counted(self, curriculum_start: bool, demonstrated: bool) -> bool:
         """Whether an episode counts in the rolling figures (see :meth:`rolling`)."""
         return not demonstrated and (not curriculum_start or self.env.starts.every_episode)
+
+    @property
+    def window_full(self) -> bool:
+        """Whether the rolling window holds ``rolling_window`` counted episodes."""
+        return len(self.recent) >= self.settings.rolling_window
 
     def rolling(self):
         """
@@ -301,8 +305,7 @@ class TrainingRun:
 
     def _checkpoints(self, success, reward):
         progress, settings = self.progress, self.settings
-        warm = len(self.recent) >= settings.rolling_window
-        if warm and (success, reward) > (progress.best_success, progress.best_reward):
+        if self.window_full and (success, reward) > (progress.best_success, progress.best_reward):
             progress.best_success, progress.best_reward = success, reward
             self.save_weights('best.safetensors')
         if progress.episodes % settings.checkpoint_every == 0:
