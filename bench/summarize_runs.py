@@ -25,6 +25,7 @@ from macn_nav.cli import add_world_arguments
 from macn_nav.tasks import world_options
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.summary import mean_std, run_summary
+import torch
 
 
 HEADER = ('| run | seeds | episodes to 90 % (runs reaching it) | env steps to 90 % | '
@@ -57,7 +58,13 @@ def main(argv=None) -> int:
     add_world_arguments(parser)
     parser.add_argument('--eval-episodes', type=int, default=0)
     parser.add_argument('--curves', type=Path, help='PNG of the learning curves')
+    parser.add_argument('--threads', type=int, default=1,
+                        help="torch CPU threads of the evaluation (1, as macn_eval's default: "
+                             'on 2 busy cores 2 threads evaluated 5.6x slower)')
     args = parser.parse_args(argv)
+    if args.threads < 1:
+        parser.error(f'--threads must be >= 1, got {args.threads}')
+    torch.set_num_threads(args.threads)
     groups = {}
     for group in args.groups:
         label, equals, paths = group.partition('=')

@@ -114,7 +114,7 @@ def test_eval_of_the_shipped_weights_prints_json(world, capsys, tmp_path):
     (['--world', 'atlantis'], 'unknown world'),
     (['--variant', 'dqn'], 'unknown variant'),
     (['--num-envs', '0'], 'num_envs'),
-    (['--set', 'reverse_start_fraction=1.5'], 'reverse_start_fraction must be in [0, 1]'),
+    (['--set', 'reverse_start_fraction=1.5'], 'reverse_start_fraction must be a number in [0, 1]'),
     (['--set', 'route_start_fraction=0.5', '--set', 'reverse_start_fraction=0.6'], 'at most 1'),
 ])
 def test_bad_training_requests_fail_in_one_line(arguments, message, tmp_path, capsys):

@@ -1,8 +1,11 @@
 """TrainSettings and the presets: validation, the shipped presets, the renamed A2C-phase key."""
 
+from dataclasses import fields
+import math
 import warnings
 
-from macn_nav.training.settings import default_preset, load_preset, TrainError, TrainSettings
+from macn_nav.training.settings import (default_preset, load_preset, NUMBER_FIELDS, TrainError,
+                                        TrainSettings)
 import pytest
 
 
@@ -71,3 +74,24 @@ def test_map_worlds_share_the_map_preset_of_the_default_recipe():
     assert settings.imitation_episodes == 0
     circuit = load_preset(default_preset('circuit'))
     assert settings.a2c == circuit.a2c and settings.steps == circuit.steps
+
+
+@pytest.mark.parametrize('name', sorted(NUMBER_FIELDS))
+def test_every_number_setting_refuses_what_lies_outside_its_interval(name):
+    assert name in {item.name for item in fields(TrainSettings)}
+    interval = NUMBER_FIELDS[name]
+    outside = [float('nan'), True, '0.5', interval.high + 1.0 if interval.high < math.inf
+               else -1.0, interval.low - 1.0]
+    if interval.low_open:
+        outside.append(interval.low)
+    if interval.high_open and interval.high < math.inf:
+        outside.append(interval.high)
+    if not interval.nullable:
+        outside.append(None)
+    for value in outside:
+        with pytest.raises(TrainError, match=f'{name} must be '):
+            TrainSettings(**{name: value})
+    inside = [interval.low if not interval.low_open else interval.low + 1e-3,
+              interval.high if not interval.high_open else min(interval.high - 1e-3, 1.0)]
+    for value in inside + ([None] if interval.nullable else []):
+        TrainSettings(**{name: value})

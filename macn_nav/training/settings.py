@@ -8,7 +8,7 @@ keys are the fields of :class:`TrainSettings`, and ``macn_train``'s flags overri
 from dataclasses import asdict, dataclass, field, fields
 import math
 from pathlib import Path
-from typing import Optional, Tuple
+from typing import NamedTuple, Optional, Tuple
 import warnings
 
 from macn_nav.model.config import ModelConfig, ModelError, Variant
@@ -22,9 +22,46 @@ INITIALISATIONS = ('default', 'orthogonal')
 SCHEDULES = ('constant', 'linear')
 """Values of :attr:`TrainSettings.learning_rate_schedule`."""
 
-FRACTIONS = ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction',
-             'demonstration_fraction')
-"""The :class:`TrainSettings` shares, each in [0, 1]."""
+
+class Interval(NamedTuple):
+    """The numbers a :class:`TrainSettings` field accepts: ``low``..``high``, ends as flagged."""
+
+    low: float
+    high: float
+    low_open: bool = False
+    """``low`` itself is refused."""
+    high_open: bool = False
+    """``high`` itself is refused."""
+    nullable: bool = False
+    """``None`` (null in a preset: the setting is off) is accepted too."""
+
+    def check(self, name: str, value) -> None:
+        """Raise :class:`TrainError` naming ``name`` unless ``value`` is such a number."""
+        if value is None and self.nullable:
+            return
+        number = not isinstance(value, bool) and isinstance(value, (int, float))
+        if not (number and (self.low < value if self.low_open else self.low <= value)
+                and (value < self.high if self.high_open else value <= self.high)):
+            interval = (f'{"(" if self.low_open else "["}{self.low:g}, {self.high:g}'
+                        f'{")" if self.high_open else "]"}')
+            null = 'null or ' if self.nullable else ''
+            raise TrainError(f'{name} must be {null}a number in {interval}, got {value!r}')
+
+
+SHARE = Interval(0.0, 1.0)
+NUMBER_FIELDS = {
+    'a2c_phase_learning_rate': Interval(0.0, math.inf, low_open=True, high_open=True,
+                                        nullable=True),
+    'success_annealing_from': Interval(0.0, 1.0, high_open=True, nullable=True),
+    'reuse_until_success': Interval(0.0, 1.0, low_open=True, nullable=True),
+    'collision_reward': Interval(-1e6, 0.0),
+    'step_reward': Interval(-1e3, 1e3),
+    'route_start_fraction': SHARE,
+    'reverse_start_fraction': SHARE,
+    'free_start_fraction': SHARE,
+    'demonstration_fraction': SHARE,
+}
+"""The number-valued :class:`TrainSettings` fields and what each accepts."""
 
 RENAMED_KEYS = {'fine_tune_learning_rate': 'a2c_phase_learning_rate'}
 """Old preset keys and their new names; an old key still works, with a deprecation warning."""
@@ -175,39 +212,14 @@ class TrainSettings:
                              f'{self.imitation_episodes!r}')
         if self.imitation_episodes and self.world not in TASKS:
             raise TrainError(f'world {self.world} has no teacher path for imitation_episodes')
-        rate = self.a2c_phase_learning_rate
-        if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
-                                 or not 0.0 < rate < math.inf):
-            raise TrainError(f'a2c_phase_learning_rate must be a number > 0, got {rate!r}')
         if self.learning_rate_schedule not in SCHEDULES:
             raise TrainError(f'learning_rate_schedule must be one of {list(SCHEDULES)}, got '
                              f'{self.learning_rate_schedule!r}')
-        value = self.success_annealing_from
-        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                                  or not 0.0 <= value < 1.0):
-            raise TrainError(f'success_annealing_from must be null or a number in [0, 1), got '
-                             f'{value!r}')
-        value = self.reuse_until_success
-        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                                  or not 0.0 < value <= 1.0):
-            raise TrainError(f'reuse_until_success must be null or a number in (0, 1], got '
-                             f'{value!r}')
         if self.initialisation not in INITIALISATIONS:
             raise TrainError(f'initialisation must be one of {list(INITIALISATIONS)}, got '
                              f'{self.initialisation!r}')
-        value = self.collision_reward
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not -1e6 <= value <= 0.0:
-            raise TrainError(f'collision_reward must be a number in [-1e6, 0], got {value!r}')
-        value = self.step_reward
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not -1e3 <= value <= 1e3:
-            raise TrainError(f'step_reward must be a number in [-1e3, 1e3], got {value!r}')
-        for name in FRACTIONS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                    not 0.0 <= value <= 1.0:
-                raise TrainError(f'{name} must be in [0, 1], got {value!r}')
+        for name, interval in NUMBER_FIELDS.items():
+            interval.check(name, getattr(self, name))
 
     def to_dict(self) -> dict:
         """Plain-JSON form (training provenance in the checkpoints)."""
