@@ -4,7 +4,8 @@ from dataclasses import replace
 import math
 
 from macn_nav.training.settings import TrainError
-from macn_nav.training.starts import FreeStarts, RouteStarts, StartCurriculum
+from macn_nav.training.starts import FREE_CLEARANCE, FreeStarts, Obstacles, RouteStarts, \
+    StartCurriculum
 import numpy as np
 import pytest
 from sim_bridge.worlds import get_world
@@ -46,6 +47,31 @@ def test_a_shipped_world_route_gives_start_poses_on_it():
         distances = [np.hypot(*(np.array([x, y]) - _closest(a, b, (x, y))))
                      for a, b in zip(points[:-1], points[1:])]
         assert min(distances) < 1e-9
+
+
+def test_route_starts_keep_clear_of_the_furniture_the_centre_line_passes():
+    world = get_world('levine_world')  # its centre line runs 0.175 m from a chair
+    obstacles = Obstacles(world)
+    plain = RouteStarts(world.route, goal_margin=world.goal.radius + 0.3)
+    assert min(obstacles.clearance_at(x, y) for x, y, _ in _samples(plain, 0, 2000)) < 0.18
+    starts = StartCurriculum(world, route_fraction=1.0).route
+    assert min(obstacles.clearance_at(x, y)
+               for x, y, _ in _samples(starts, 0, 2000)) >= FREE_CLEARANCE
+
+
+def test_route_starts_clear_everywhere_draw_what_they_drew_without_the_check():
+    world = get_world('circuit')  # its route is at least 0.7 m from every wall
+    checked = StartCurriculum(world, route_fraction=1.0).route
+    plain = RouteStarts(world.route, goal_margin=world.goal.radius + 0.3)
+    assert _samples(checked, 4, 300).tolist() == _samples(plain, 4, 300).tolist()
+
+
+def test_a_route_nowhere_clear_is_refused_with_the_reason():
+    world = get_world('levine_world')
+    starts = RouteStarts(world.route, goal_margin=world.goal.radius + 0.3,
+                         obstacles=Obstacles(world), clearance=5.0, draws=50)
+    with pytest.raises(TrainError, match='no route start in 50 draws'):
+        starts.sample(np.random.default_rng(0))
 
 
 def _closest(a, b, p):
@@ -112,10 +138,10 @@ def test_free_starts_keep_clear_of_every_obstacle_and_the_goal_and_cover_the_flo
     world = get_world('circuit2')
     free = FreeStarts(world)
     poses = _samples(free, 2, 3000)
-    assert all(free.clearance_at(x, y) >= 0.35 for x, y, _ in poses)
+    assert all(free.obstacles.clearance_at(x, y) >= 0.35 for x, y, _ in poses)
     # Hand-checked distances: the start is 0.65 m from the west wall; inside the island, 0.
-    assert free.clearance_at(0.65, 1.25) == pytest.approx(0.65)
-    assert free.clearance_at(2.0, 1.5) == 0.0
+    assert free.obstacles.clearance_at(0.65, 1.25) == pytest.approx(0.65)
+    assert free.obstacles.clearance_at(2.0, 1.5) == 0.0
     x, y = poses[:, 0], poses[:, 1]
     assert not ((x > 2.3 - 0.35) & (x < 2.65 + 0.35) & (y > 2.0 - 0.35)).any()  # the shelf
     assert not ((abs(x - 3.8) < 0.9) & (abs(y - 2.5) < 0.9)).any()  # the goal, 0.5 m out

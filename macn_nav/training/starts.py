@@ -20,56 +20,27 @@ import numpy as np
 from sim_bridge.geometry import bounds
 
 
-class RouteStarts:
-    """Start poses drawn uniformly along a polyline route, heading along it (with jitter)."""
-
-    def __init__(self, route, goal_margin: float, heading_jitter: float = 0.2):
-        try:
-            self.route = Polyline(route)
-        except ValueError as error:
-            raise TrainError(str(error)) from None
-        self.usable = self.route.length - goal_margin
-        if self.usable <= 0.0:
-            raise TrainError('the route is shorter than its goal margin')
-        self.heading_jitter = heading_jitter
-
-    def sample(self, rng) -> tuple:
-        """``(x, y, yaw)`` with ``rng`` a numpy generator."""
-        along = rng.uniform(0.0, self.usable)
-        segment, (x, y) = self.route.locate(along)
-        heading = self.route.heading(segment)
-        return float(x), float(y), heading + rng.uniform(-1.0, 1.0) * self.heading_jitter
-
-
 START_SHARES = ('route_start_fraction', 'reverse_start_fraction', 'free_start_fraction')
 """The settings (:class:`~macn_nav.training.settings.TrainSettings` fields, ``bench/peers.py``
 flags) that give each kind of curriculum start its share of the episodes, in draw order."""
 
 FREE_CLEARANCE = 0.35
-"""Least distance in metres from a free start to any obstacle: twice the collision range
-(:attr:`macn_nav.robot.ScarabConfig.collision_range`, 0.18 m) less a centimetre."""
+"""Least distance in metres from a free or route start to any obstacle: twice the collision
+range (:attr:`macn_nav.robot.ScarabConfig.collision_range`, 0.18 m) less a centimetre."""
 
 FREE_GOAL_MARGIN = 0.5
 """Free starts stay this far (metres) outside the goal region's bounding box."""
 
 
-class FreeStarts:
-    """Start poses drawn uniformly over a world's free floor, any heading (exploring starts)."""
+class Obstacles:
+    """A world's walls and its blocker (as if it were there), for the distance to the nearest."""
 
-    def __init__(self, world, clearance: float = FREE_CLEARANCE,
-                 goal_margin: float = FREE_GOAL_MARGIN, draws: int = 10_000):
-        if clearance <= ScarabConfig().collision_range:
-            raise TrainError(f'a free start needs more clearance than the collision range, '
-                             f'got {clearance}')
-        boxes = tuple(world.walls) + tuple(world.blocker)  # as if the blocker were there
+    def __init__(self, world):
+        boxes = tuple(world.walls) + tuple(world.blocker)
         self.area = bounds(boxes)
         self.centres = np.array([(box.cx, box.cy) for box in boxes])
         self.halves = 0.5 * np.array([(box.sx, box.sy) for box in boxes])
         self.turns = np.array([box.yaw for box in boxes])
-        x_min, y_min, x_max, y_max = region_bounds(world.goal)
-        self.goal = (x_min - goal_margin, y_min - goal_margin, x_max + goal_margin,
-                     y_max + goal_margin)
-        self.clearance, self.draws = clearance, draws
 
     def clearance_at(self, x: float, y: float) -> float:
         """Distance in metres from ``(x, y)`` to the nearest obstacle (0 inside one)."""
@@ -80,17 +51,67 @@ class FreeStarts:
         outside = np.maximum(np.abs(local) - self.halves, 0.0)
         return float(np.hypot(outside[:, 0], outside[:, 1]).min())
 
+
+class FreeStarts:
+    """Start poses drawn uniformly over a world's free floor, any heading (exploring starts)."""
+
+    def __init__(self, world, clearance: float = FREE_CLEARANCE,
+                 goal_margin: float = FREE_GOAL_MARGIN, draws: int = 10_000):
+        if clearance <= ScarabConfig().collision_range:
+            raise TrainError(f'a free start needs more clearance than the collision range, '
+                             f'got {clearance}')
+        self.obstacles = Obstacles(world)
+        x_min, y_min, x_max, y_max = region_bounds(world.goal)
+        self.goal = (x_min - goal_margin, y_min - goal_margin, x_max + goal_margin,
+                     y_max + goal_margin)
+        self.clearance, self.draws = clearance, draws
+
     def sample(self, rng) -> tuple:
         """``(x, y, yaw)`` with ``rng`` a numpy generator (rejection sampling)."""
-        x_min, y_min, x_max, y_max = self.area
+        x_min, y_min, x_max, y_max = self.obstacles.area
         g_x0, g_y0, g_x1, g_y1 = self.goal
         for _ in range(self.draws):
             x, y = rng.uniform(x_min, x_max), rng.uniform(y_min, y_max)
             yaw = rng.uniform(-math.pi, math.pi)
             near_goal = g_x0 <= x <= g_x1 and g_y0 <= y <= g_y1
-            if not near_goal and self.clearance_at(x, y) >= self.clearance:
+            if not near_goal and self.obstacles.clearance_at(x, y) >= self.clearance:
                 return float(x), float(y), float(yaw)
         raise TrainError(f'no free start in {self.draws} draws: the world has no floor '
+                         f'{self.clearance} m clear of its obstacles')
+
+
+class RouteStarts:
+    """
+    Start poses drawn uniformly along a polyline route, heading along it (with jitter).
+
+    With ``obstacles`` a draw closer than ``clearance`` to one is drawn again: a centre line can
+    pass a piece of furniture (levine_world's runs 0.175 m from a chair, inside the robot's
+    collision range), and a start there would end on its first step.
+    """
+
+    def __init__(self, route, goal_margin: float, heading_jitter: float = 0.2,
+                 obstacles: Optional['Obstacles'] = None, clearance: float = FREE_CLEARANCE,
+                 draws: int = 1_000):
+        try:
+            self.route = Polyline(route)
+        except ValueError as error:
+            raise TrainError(str(error)) from None
+        self.usable = self.route.length - goal_margin
+        if self.usable <= 0.0:
+            raise TrainError('the route is shorter than its goal margin')
+        self.heading_jitter = heading_jitter
+        self.obstacles, self.clearance, self.draws = obstacles, clearance, draws
+
+    def sample(self, rng) -> tuple:
+        """``(x, y, yaw)`` with ``rng`` a numpy generator (rejection sampling with obstacles)."""
+        for _ in range(self.draws):
+            along = rng.uniform(0.0, self.usable)
+            segment, (x, y) = self.route.locate(along)
+            heading = self.route.heading(segment)
+            yaw = heading + rng.uniform(-1.0, 1.0) * self.heading_jitter
+            if self.obstacles is None or self.obstacles.clearance_at(x, y) >= self.clearance:
+                return float(x), float(y), yaw
+        raise TrainError(f'no route start in {self.draws} draws: the route is nowhere '
                          f'{self.clearance} m clear of its obstacles')
 
 
@@ -117,7 +138,8 @@ class StartCurriculum:
             if not world.route:
                 raise TrainError(f'world {world.name} has no route for route starts')
             self.route = RouteStarts(world.route,
-                                     goal_margin=getattr(world.goal, 'radius', 0.5) + 0.3)
+                                     goal_margin=getattr(world.goal, 'radius', 0.5) + 0.3,
+                                     obstacles=Obstacles(world))
         if reverse_fraction > 0.0 and world.start_region is None:
             raise TrainError(f'world {world.name} has no start region to reverse')
         self.region = world.start_region
