@@ -2,11 +2,11 @@
 The start curriculum: episodes begun on the route, the start region turned round, or anywhere.
 
 All are training aids (the policy is scored from the world's own starts only): a route start
-puts the robot anywhere on the centre line to the goal, so the goal reward is found early; a
-reversed start puts it in the start region heading the other way, so a route that begins
-behind the robot (circuit2's long way round) is driven from the first episodes instead of
-waiting for a random U-turn; a free start (exploring starts) puts it anywhere clear of every
-obstacle, heading anywhere, so every place and heading is seen without a drawn path.
+puts the robot anywhere on the centre line to the goal clear of obstacles, so the goal reward
+is found early; a reversed start puts it in the start region heading the other way, so a route
+that begins behind the robot (circuit2's long way round) is driven from the first episodes
+instead of waiting for a random U-turn; a free start (exploring starts) puts it anywhere clear
+of every obstacle, heading anywhere, so every place and heading is seen without a drawn path.
 """
 
 import math
@@ -90,7 +90,7 @@ class RouteStarts:
     """
 
     def __init__(self, route, goal_margin: float, heading_jitter: float = 0.2,
-                 obstacles: Optional['Obstacles'] = None, clearance: float = FREE_CLEARANCE,
+                 obstacles: Optional[Obstacles] = None, clearance: float = FREE_CLEARANCE,
                  draws: int = 1_000):
         try:
             self.route = Polyline(route)
