@@ -12,7 +12,9 @@ and its ``--reward-scale``; curriculum episodes are left out of the rolling succ
 ``macn_train``. Then each is scored from the world's fixed start
 (``--eval-episodes``, sampling and most-likely action). ``--with-macn`` trains our ``ma_ac_ar``
 preset on the same step budget in the same run, so the throughputs compare on one machine
-state. Written to
+state; ``--macn-set KEY=VALUE`` overrides a key of that preset as ``macn_train --set`` does
+(before the env flags are read from it, so an env key holds for every peer; ``--num-envs``
+holds for every learner). Written to
 ``--out``: ``peers.md`` (episodes to a 90 % rolling success rate, final rolling success,
 evaluation success rates, env steps/s), ``curves_<world>.png`` and one ``episodes.csv`` per
 run; the last stdout line is one JSON object with every run. A comparison killed between
@@ -36,11 +38,12 @@ from ablation import train_and_score  # noqa: I100
 import gymnasium as gym
 from macn_nav.atomic import write_atomically
 from macn_nav.cli import add_world_arguments
+from macn_nav.cli.train import with_overrides
 from macn_nav.goal import GoalError
 from macn_nav.tasks import world_label, world_options
 from macn_nav.training.curves import plot_learning_curves
 from macn_nav.training.evaluation import summarise
-from macn_nav.training.settings import default_preset, load_preset, TrainSettings
+from macn_nav.training.settings import default_preset, load_preset, TrainError, TrainSettings
 from macn_nav.training.starts import START_SHARES, StartCurriculum
 from macn_nav.training.summary import episodes_to, evaluation_figures, mean_std
 import numpy as np
@@ -176,8 +179,9 @@ def finished_cell(directory: Path, args):
     cell = json.loads(path.read_text())
     # Cells written before reversed and free starts, or the step reward, existed had none / +1.
     # Cells written before map worlds were supported had no map options.
+    # Cells written before --macn-set existed had no preset overrides.
     recorded = {**dict.fromkeys(START_SHARES, 0.0), 'step_reward': 1.0, 'map_options': {},
-                **cell.get('settings', {})}
+                'macn_set': [], **cell.get('settings', {})}
     if recorded != cell_settings(args):
         raise SystemExit(f'{path} was written with other settings ({cell.get("settings")}); '
                          'choose another --out')
@@ -191,7 +195,7 @@ def cell_settings(args) -> dict:
             **{name: getattr(args, name) for name in START_SHARES},
             'collision_reward': args.collision_reward, 'step_reward': args.step_reward,
             'reward_scale': args.reward_scale, 'eval_episodes': args.eval_episodes,
-            'map_options': args.map_options}
+            'map_options': args.map_options, 'macn_set': args.macn_set}
 
 
 def keep_cell(directory: Path, cell: dict, args) -> dict:
@@ -243,8 +247,8 @@ def run_macn(world, seed, args) -> dict:
     if done is not None:
         return done
     run, rows, wall, sampled, greedy = train_and_score(
-        world, {'seed': seed, 'steps': args.steps, 'episodes': None, 'num_envs': args.num_envs,
-                **env_settings(args)},
+        world, {**args.preset.to_dict(), 'seed': seed, 'steps': args.steps, 'episodes': None,
+                'num_envs': args.num_envs, **env_settings(args)},
         directory, f'bench/peers.py {world} macn {seed}', args.eval_episodes, seed,
         args.map_options)
     return keep_cell(directory, {
@@ -292,9 +296,11 @@ def env_settings(args) -> dict:
 
 
 def resolve_env_settings(args) -> None:
-    """Fill the env flags that were not given from the world's ``macn_train`` preset."""
+    """Fill the env flags that were not given from the world's preset (and ``--macn-set``)."""
     preset = default_preset(args.world)
-    args.preset = load_preset(preset) if preset is not None else TrainSettings(world=args.world)
+    args.preset = with_overrides(
+        load_preset(preset) if preset is not None else TrainSettings(world=args.world),
+        args.macn_set)
     for name in START_SHARES:
         if getattr(args, name) is None:
             setattr(args, name, getattr(args.preset, name))
@@ -314,6 +320,9 @@ def main(argv=None) -> int:
     parser.add_argument('--peers', nargs='+', default=list(PEERS), choices=PEERS)
     parser.add_argument('--with-macn', action='store_true',
                         help='also train our ma_ac_ar preset on the same budget')
+    parser.add_argument('--macn-set', action='append', default=[], metavar='KEY=VALUE',
+                        help="override one key of our preset, as macn_train's --set (an env "
+                        'key then holds for every peer)')
     parser.add_argument('--seeds', nargs='+', type=int, default=[0])
     parser.add_argument('--steps', type=int, default=400_000, help='env steps per run')
     parser.add_argument('--num-envs', type=int, default=16)
@@ -342,7 +351,10 @@ def main(argv=None) -> int:
         get_world(args.world, **args.map_options)
     except (SimError, GoalError) as error:
         parser.error(str(error))
-    resolve_env_settings(args)
+    try:
+        resolve_env_settings(args)
+    except TrainError as error:
+        parser.error(str(error))
     try:
         import sb3_contrib  # noqa: F401
         import stable_baselines3  # noqa: F401

@@ -132,6 +132,8 @@ def test_the_fractions_split_the_episodes_between_route_reversed_free_and_world_
     assert kinds['reversed'] / 4000 == pytest.approx(0.3, abs=0.03)
     assert kinds['free'] / 4000 == pytest.approx(0.1, abs=0.02)
     assert kinds['world'] / 4000 == pytest.approx(0.4, abs=0.03)
+    # One obstacle table for both kinds of start that keep clear of obstacles.
+    assert curriculum.route.obstacles is curriculum.free.obstacles
 
 
 def test_free_starts_keep_clear_of_every_obstacle_and_the_goal_and_cover_the_floor():

@@ -53,14 +53,19 @@ class Obstacles:
 
 
 class FreeStarts:
-    """Start poses drawn uniformly over a world's free floor, any heading (exploring starts)."""
+    """
+    Start poses drawn uniformly over a world's free floor, any heading (exploring starts).
+
+    ``obstacles`` is the world's :class:`Obstacles` when the caller has built it already.
+    """
 
     def __init__(self, world, clearance: float = FREE_CLEARANCE,
-                 goal_margin: float = FREE_GOAL_MARGIN, draws: int = 10_000):
+                 goal_margin: float = FREE_GOAL_MARGIN, draws: int = 10_000,
+                 obstacles: Optional[Obstacles] = None):
         if clearance <= ScarabConfig().collision_range:
             raise TrainError(f'a free start needs more clearance than the collision range, '
                              f'got {clearance}')
-        self.obstacles = Obstacles(world)
+        self.obstacles = obstacles if obstacles is not None else Obstacles(world)
         x_min, y_min, x_max, y_max = region_bounds(world.goal)
         self.goal = (x_min - goal_margin, y_min - goal_margin, x_max + goal_margin,
                      y_max + goal_margin)
@@ -133,17 +138,18 @@ class StartCurriculum:
             raise TrainError('route_start_fraction + reverse_start_fraction + '
                              'free_start_fraction must be at most 1, got '
                              f'{route_fraction} + {reverse_fraction} + {free_fraction}')
+        obstacles = Obstacles(world) if route_fraction + free_fraction > 0.0 else None
         self.route = None
         if route_fraction > 0.0:
             if not world.route:
                 raise TrainError(f'world {world.name} has no route for route starts')
             self.route = RouteStarts(world.route,
                                      goal_margin=getattr(world.goal, 'radius', 0.5) + 0.3,
-                                     obstacles=Obstacles(world))
+                                     obstacles=obstacles)
         if reverse_fraction > 0.0 and world.start_region is None:
             raise TrainError(f'world {world.name} has no start region to reverse')
         self.region = world.start_region
-        self.free = FreeStarts(world) if free_fraction > 0.0 else None
+        self.free = FreeStarts(world, obstacles=obstacles) if free_fraction > 0.0 else None
         self.route_fraction, self.reverse_fraction = route_fraction, reverse_fraction
         self.free_fraction = free_fraction
         self.total = route_fraction + reverse_fraction + free_fraction
