@@ -27,6 +27,7 @@ Example: ``python bench/peers.py --world circuit --steps 400000 --seeds 0 --with
 
 import argparse
 import csv
+from dataclasses import replace
 import json
 from pathlib import Path
 import sys
@@ -298,9 +299,9 @@ def env_settings(args) -> dict:
 def resolve_env_settings(args) -> None:
     """Fill the env flags that were not given from the world's preset (and ``--macn-set``)."""
     preset = default_preset(args.world)
-    args.preset = with_overrides(
-        load_preset(preset) if preset is not None else TrainSettings(world=args.world),
-        args.macn_set)
+    base = load_preset(preset) if preset is not None else TrainSettings()
+    # The world is the flag's: the map preset names none, so its settings say circuit.
+    args.preset = replace(with_overrides(base, args.macn_set), world=args.world)
     for name in START_SHARES:
         if getattr(args, name) is None:
             setattr(args, name, getattr(args.preset, name))
